@@ -1,0 +1,61 @@
+"""Environments soar knows, with their episode cap and the paper's step budget.
+
+Every environment is a plain Gymnasium id; `EnvInfo` only records what the loop needs to plan a
+run (shapes, T, default budget) so that `soar list` and `soar run --dry-run` need no simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from soar_core.errors import UsageError
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    horizon: int  # T, the episode cap
+    default_steps: int  # policy-phase env steps of a full run (the paper's plot cap)
+    cheap: bool = False  # seconds-scale, for demos and tests
+
+
+ENVIRONMENTS: dict[str, EnvInfo] = {
+    e.env_id: e
+    for e in [
+        EnvInfo("Hopper-v5", 11, 3, 1000, 1_000_000),
+        EnvInfo("Walker2d-v5", 17, 6, 1000, 1_500_000),
+        EnvInfo("Ant-v5", 105, 8, 1000, 1_200_000),
+        EnvInfo("Humanoid-v5", 348, 17, 1000, 1_000_000),
+        EnvInfo("HalfCheetah-v5", 17, 6, 1000, 1_500_000),
+        EnvInfo("Pendulum-v1", 3, 1, 200, 30_000, cheap=True),
+        EnvInfo("InvertedPendulum-v5", 4, 1, 1000, 50_000, cheap=True),
+    ]
+}
+TABULAR_ENVS = ("tabular-hard",)
+
+
+def env_info(env_id: str) -> EnvInfo:
+    """Look an environment up, with a one-line error that lists the known ones."""
+    try:
+        return ENVIRONMENTS[env_id]
+    except KeyError:
+        known = ", ".join(list(ENVIRONMENTS) + list(TABULAR_ENVS))
+        raise UsageError(f"unknown environment '{env_id}' (known: {known})") from None
+
+
+def make_env(env_id: str) -> gym.Env:
+    """A Gymnasium env with its default time limit; actions are clipped to the box by the loop."""
+    info = env_info(env_id)
+    env = gym.make(env_id, max_episode_steps=info.horizon)
+    assert isinstance(env.action_space, gym.spaces.Box)
+    return env
+
+
+def action_bounds(env: gym.Env) -> tuple[np.ndarray, np.ndarray]:
+    space = env.action_space
+    return space.low.astype(np.float32), space.high.astype(np.float32)

@@ -1,0 +1,182 @@
+"""The one training loop every method shares (algorithms.md section 1, paper Alg. 1 / Alg. 6).
+
+    repeat: policy phase (env steps with one SAC update each, critics on the learned reward)
+            -> fresh agent rollouts -> the method's cost update -> evaluation on the true reward
+
+Seeded once per run. Every iteration appends one row to the learning curve; every few iterations
+the complete state (networks, optimisers, buffer, RNGs, rows) is checkpointed at the iteration
+boundary, so a resumed run continues exactly where an uninterrupted one would be.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from soar_core.buffer import ReplayBuffer
+from soar_core.config import RunConfig
+from soar_core.envs import action_bounds, env_info, make_env
+from soar_core.errors import SoarError
+from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.methods import parse_algo
+from soar_core.methods.base import Context, Method
+from soar_core.results import atomic_torch_save, write_curve
+from soar_core.rollout import Episodes, run_episodes
+from soar_core.sac import SAC
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def select_device(name: str = "auto") -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _seeds(rng: np.random.Generator, n: int) -> list[int]:
+    return [int(s) for s in rng.integers(0, 2**31 - 1, size=n)]
+
+
+class Trainer:
+    """Holds a run's state; `run()` drives the iterations. Built once, resumable from disk."""
+
+    def __init__(self, cfg: RunConfig, run_dir: Path | None = None, expert_root: Path = DEFAULT_ROOT):
+        self.cfg, self.run_dir = cfg, run_dir
+        info = env_info(cfg.env)
+        algo = parse_algo(cfg.algo)
+        torch.manual_seed(cfg.seed)
+        train_ss, eval_ss = np.random.SeedSequence(cfg.seed).spawn(2)
+        self.rng, self.eval_rng = np.random.default_rng(train_ss), np.random.default_rng(eval_ss)
+        self.device = select_device(cfg.device)
+        self.env = make_env(cfg.env)
+        self.low, self.high = action_bounds(self.env)
+        n_envs = max(cfg.loop.rollouts, cfg.loop.eval_episodes)
+        self.envs = [make_env(cfg.env) for _ in range(n_envs)]
+        expert = None
+        if algo.method.needs_expert:
+            expert = load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim).first(cfg.experts)
+        ctx = Context(cfg.env, info.obs_dim, info.act_dim, self.low, self.high, cfg.loop.horizon,
+                      self.device, self.rng, expert)
+        self.method: Method = algo.method(ctx, algo.method.Config(**cfg.method))
+        self.sac = SAC(info.obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device)
+        capacity = max(1, min(cfg.sac.buffer_size, cfg.steps))
+        self.buffer = ReplayBuffer(info.obs_dim, info.act_dim, capacity, self.device)
+        self.rows: list[dict[str, Any]] = []
+        self.env_steps_total = 0
+        self.wall_before = 0.0  # seconds spent before the last resume
+        if not self.resume():
+            self.pretrain_diag = self.method.pretrain()
+
+    # ----------------------------------------------------------------------------- phases
+    def policy_phase(self, n_steps: int) -> dict[str, float]:
+        """n_steps env steps with the stochastic policy, one SAC update per step."""
+        cfg, L, B = self.cfg, self.cfg.sac.critics, self.cfg.sac.batch_size
+        obs, _ = self.env.reset(seed=_seeds(self.rng, 1)[0])
+        sums: dict[str, torch.Tensor] = {}
+        n_updates = 0
+        for _ in range(n_steps):
+            if self.buffer.size < cfg.loop.start_steps:
+                act = self.rng.uniform(self.low, self.high).astype(np.float32)
+            else:
+                act = self.sac.act(obs[None], deterministic=False)[0]
+            nxt, rew, term, trunc, _ = self.env.step(act)
+            self.buffer.add(obs, act, rew, nxt, term)
+            obs = nxt
+            if term or trunc:
+                obs, _ = self.env.reset(seed=_seeds(self.rng, 1)[0])
+            if self.buffer.size >= cfg.loop.update_after:
+                idx = self.buffer.sample_index(self.rng, L + 1, B)  # L critic batches + 1 actor batch
+                batch = self.method.critic_batch(self.buffer, idx[:L])
+                actor_obs = torch.from_numpy(self.buffer.obs[idx[L]]).to(self.device)
+                for k, v in self.sac.update(batch, actor_obs).items():
+                    sums[k] = sums[k] + v if k in sums else v
+                n_updates += 1
+        self.env_steps_total += n_steps
+        return {k: (v / n_updates).item() for k, v in sums.items()}
+
+    def episodes(self, n: int, deterministic: bool, rng: np.random.Generator) -> Episodes:
+        return run_episodes(self.envs[:n], lambda o: self.sac.act(o, deterministic), _seeds(rng, n),
+                            self.cfg.loop.horizon)
+
+    # ------------------------------------------------------------------------------- loop
+    def run(self, on_iteration: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+        cfg = self.cfg
+        t0 = time.perf_counter() - self.wall_before
+        for it in range(len(self.rows), cfg.iterations):
+            n_steps = min(cfg.loop.iteration_steps, cfg.steps - it * cfg.loop.iteration_steps)
+            diag = self.policy_phase(n_steps)
+            if self.method.needs_rollouts:
+                agent = self.episodes(cfg.loop.rollouts, False, self.rng)
+                self.env_steps_total += agent.steps
+                diag |= self.method.update(agent)
+            det = self.episodes(cfg.loop.eval_episodes, True, self.eval_rng)
+            sto = self.episodes(cfg.loop.eval_episodes, False, self.eval_rng)
+            row = self.make_row(it, det, sto, diag, time.perf_counter() - t0)
+            self.rows.append(row)
+            if self.run_dir is not None:
+                write_curve(self.run_dir, self.rows)
+                if (it + 1) % cfg.loop.checkpoint_every == 0 and it + 1 < cfg.iterations:
+                    self.checkpoint(time.perf_counter() - t0)
+            if on_iteration is not None:
+                on_iteration(row)
+        if self.run_dir is not None:
+            (self.run_dir / CHECKPOINT).unlink(missing_ok=True)  # done: the curve is the result
+        return pd.DataFrame(self.rows)
+
+    def make_row(self, it: int, det: Episodes, sto: Episodes, diag: dict[str, float],
+                 wall: float) -> dict[str, Any]:
+        cfg = self.cfg
+        return {
+            "env": cfg.env, "algo": cfg.algo, "base_algo": cfg.base_algo, "soar": cfg.soar,
+            "critics": cfg.sac.critics, "clip": float(cfg.sac.clip), "seed": cfg.seed,
+            "experts": cfg.experts, "run_id": cfg.run_id(), "iteration": it + 1,
+            "step": min((it + 1) * cfg.loop.iteration_steps, cfg.steps),
+            "env_steps_total": self.env_steps_total,
+            "det_return": float(det.returns.mean()), "det_return_std": float(det.returns.std()),
+            "sto_return": float(sto.returns.mean()), "sto_return_std": float(sto.returns.std()),
+            "det_length": float(det.episode_lengths.mean()), "wall_time_s": wall,
+            **{k: float(v) for k, v in diag.items()},
+        }
+
+    # ------------------------------------------------------------------------- checkpoint
+    def checkpoint(self, wall: float) -> None:
+        state = {
+            "run_id": self.cfg.run_id(), "rows": self.rows, "env_steps_total": self.env_steps_total, "wall": wall,
+            "sac": self.sac.state_dict(), "method": self.method.state_dict(),
+            "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            "rng": self.rng.bit_generator.state, "eval_rng": self.eval_rng.bit_generator.state,
+        }
+        atomic_torch_save(state, self.run_dir / CHECKPOINT)
+
+    def resume(self) -> bool:
+        path = None if self.run_dir is None else self.run_dir / CHECKPOINT
+        if path is None or not path.exists():
+            return False
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        if state.get("run_id") != self.cfg.run_id():
+            raise SoarError(f"checkpoint {path} belongs to another configuration; remove it or "
+                            f"use another folder")
+        self.rows, self.env_steps_total = state["rows"], state["env_steps_total"]
+        self.wall_before = state["wall"]
+        self.sac.load_state_dict(state["sac"])
+        self.method.load_state_dict(state["method"])
+        self.buffer.load_state_dict(state["buffer"])
+        torch.set_rng_state(state["torch_rng"])
+        if state["cuda_rng"] is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        self.rng.bit_generator.state = state["rng"]
+        self.eval_rng.bit_generator.state = state["eval_rng"]
+        return True
+
+
+def train(cfg: RunConfig, run_dir: Path | None = None, expert_root: Path = DEFAULT_ROOT,
+          on_iteration: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+    """Run (or resume) one configuration; returns its learning curve."""
+    return Trainer(cfg, run_dir, expert_root).run(on_iteration)

@@ -1,0 +1,88 @@
+"""What a method plugs into the shared loop: its reward for the critics and its cost update.
+
+A method module holds only what differs between methods: a config dataclass with its defaults,
+its per-environment sigma presets for +soar, how it labels critic minibatches, and its update
+after each iteration's rollouts. Everything else (SAC, the ensemble, the loop) is shared.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.experts import ExpertData
+from soar_core.rollout import Episodes
+
+
+@dataclass
+class Context:
+    """What a method may know about the run."""
+
+    env_id: str
+    obs_dim: int
+    act_dim: int
+    low: np.ndarray
+    high: np.ndarray
+    horizon: int
+    device: torch.device
+    rng: np.random.Generator
+    expert: ExpertData | None
+
+
+@dataclass
+class NoConfig:
+    pass
+
+
+class Method:
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+    state_only: ClassVar[bool | None] = None  # None: the reward reads no (s, a) features
+    soar_applies: ClassVar[bool] = True  # False: refuse "+soar" (no critic ensemble to boost)
+    soar_refusal: ClassVar[str] = ""
+    needs_expert: ClassVar[bool] = True
+    uses_sac: ClassVar[bool] = True
+    imitation: ClassVar[bool] = True  # imitation methods never let critics see the env reward
+    needs_rollouts: ClassVar[bool] = True  # the cost update reads fresh agent trajectories
+    Config: ClassVar[type] = NoConfig
+    clip_presets: ClassVar[dict[str, float]] = {}  # sigma of +soar per environment
+    default_clip: ClassVar[float] = 5.0  # sigma where no preset exists
+    sac_overrides: ClassVar[dict[str, Any]] = {}  # e.g. OPT-AIL's q_penalty
+
+    def __init__(self, ctx: Context, cfg: Any):
+        self.ctx, self.cfg = ctx, cfg
+
+    @classmethod
+    def clip_for(cls, env_id: str) -> float:
+        return cls.clip_presets.get(env_id, cls.default_clip)
+
+    def pretrain(self) -> dict[str, float]:
+        """Work done once before the loop (e.g. CSIL's behavioural cloning)."""
+        return {}
+
+    def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        raise RuntimeError(f"{self.name} trains no critics, so it defines no reward")
+
+    def critic_batch(self, buffer: ReplayBuffer, idx: np.ndarray) -> Batch:
+        """Each pair's minibatch [L, B, ...], relabelled with the current learned reward."""
+        batch = buffer.gather(idx)
+        with torch.no_grad():
+            return batch._replace(rew=self.reward(batch.obs, batch.act, batch.next_obs))
+
+    def update(self, agent: Episodes) -> dict[str, float]:
+        """The cost update after each iteration's fresh rollouts; returns diagnostics."""
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        pass
+
+
+def to_tensor(x: np.ndarray, device: torch.device) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(x, np.float32), device=device)

@@ -1,0 +1,102 @@
+"""Networks: a plain MLP, a batched ensemble of MLPs and SAC's tanh-Gaussian actor.
+
+The ensemble stores the weights of all its members stacked ([M, in, out]) and evaluates them with
+one batched matmul per layer, so 2L critics cost about as much Python overhead as 2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, act: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for h in hidden:
+        layers += [nn.Linear(in_dim, h), act()]
+        in_dim = h
+    layers.append(nn.Linear(in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class EnsembleMLP(nn.Module):
+    """M independent MLPs with stacked weights; input [M, B, in] -> output [M, B, out].
+
+    Each member is initialised like `nn.Linear` (uniform +-1/sqrt(fan_in)), independently, so the
+    members differ only by their random initialisation and by the data they are trained on.
+    """
+
+    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], out_dim: int = 1):
+        super().__init__()
+        dims = [in_dim, *hidden, out_dim]
+        self.members = members
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(torch.empty(members, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(members, 1, fan_out).uniform_(-bound, bound)))
+
+    def forward(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
+        """`detach=True` evaluates with frozen weights (the actor's loss must not move the critics)."""
+        n = len(self.weights)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if detach:
+                w, b = w.detach(), b.detach()
+            x = torch.baddbmm(b, x, w)
+            if i < n - 1:
+                x = F.relu(x)
+        return x
+
+
+class TanhGaussianActor(nn.Module):
+    """SAC's policy: a Gaussian squashed by tanh and rescaled to the action box."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], low, high):
+        super().__init__()
+        self.trunk = mlp(obs_dim, hidden[:-1], hidden[-1])
+        self.head = nn.Linear(hidden[-1], 2 * act_dim)
+        low_t, high_t = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
+        self.register_buffer("scale", (high_t - low_t) / 2)
+        self.register_buffer("bias", (high_t + low_t) / 2)
+
+    def _dist(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = F.relu(self.trunk(obs))
+        mean, log_std = self.head(h).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reparameterised sample and its log-probability (tanh and scale corrections included)."""
+        mean, log_std = self._dist(obs)
+        std = log_std.exp()
+        u = mean + std * torch.randn_like(mean)
+        # log N(u; mean, std), summed over action dims
+        logp = (-0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        # log |d tanh(u)/du| = log(1 - tanh^2 u), computed stably
+        logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
+        logp = logp - torch.log(self.scale).sum()
+        return torch.tanh(u) * self.scale + self.bias, logp
+
+    def act(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        if deterministic:
+            mean, _ = self._dist(obs)
+            return torch.tanh(mean) * self.scale + self.bias
+        return self.sample(obs)[0]
+
+
+class RewardNet(nn.Module):
+    """r_theta: an MLP whose output is clamped to +-clip (the paper's reward nets use 10)."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], clip: float = 10.0):
+        super().__init__()
+        self.net = mlp(in_dim, hidden, 1)
+        self.clip = clip
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).squeeze(-1).clamp(-self.clip, self.clip)
