@@ -217,6 +217,39 @@ def list_(
     out.print(t)
 
 
+# ------------------------------------------------------------------------------- report
+@app.command()
+@one_line_errors
+def report(
+    inputs: Annotated[list[Path] | None, typer.Argument(help="results folders or tables")] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="report folder")] = Path("report"),
+    normalize: Annotated[str, typer.Option(help="d4rl | expert")] = "d4rl",
+    threshold: Annotated[float, typer.Option(help="fraction of expert return to reach")] = 0.9,
+    scores: Annotated[Path | None, typer.Option(help="CSV/parquet: env, expert_return, "
+                                                     "random_return")] = None,
+    expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
+    n_boot: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
+) -> None:
+    """Figures, tables and report.md from learning curves (`soar analyze` is the same)."""
+    from soar_core.report import build_report, print_summary
+
+    paths = inputs or [Path("results")]
+    missing = [str(p) for p in paths if not p.exists()]
+    if missing:
+        raise UsageError(f"no such results folder or table: {', '.join(missing)}")
+    try:
+        summary = build_report(paths, out_dir, normalize, threshold, scores, expert_dir, n_boot)
+    except ValueError as e:
+        raise UsageError(str(e).splitlines()[0]) from None
+    print_summary(summary, out)
+    if summary.empty:
+        raise SoarError(f"nothing to report in {', '.join(map(str, paths))}")
+    out.print(f"report: {summary.report_md}")
+
+
+app.command("analyze", help="Same as `soar report`.")(report)
+
+
 # ------------------------------------------------------------------------------- status
 @app.command()
 @one_line_errors

@@ -64,7 +64,8 @@ class Trainer:
         ctx = Context(cfg.env, info.obs_dim, info.act_dim, self.low, self.high, cfg.loop.horizon,
                       self.device, self.rng, expert)
         self.method: Method = algo.method(ctx, algo.method.Config(**cfg.method))
-        self.sac = SAC(info.obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device)
+        self.sac = SAC(info.obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device) \
+            if algo.method.uses_sac else None
         capacity = max(1, min(cfg.sac.buffer_size, cfg.steps))
         self.buffer = ReplayBuffer(info.obs_dim, info.act_dim, capacity, self.device)
         self.rows: list[dict[str, Any]] = []
@@ -84,7 +85,7 @@ class Trainer:
             if self.buffer.size < cfg.loop.start_steps:
                 act = self.rng.uniform(self.low, self.high).astype(np.float32)
             else:
-                act = self.sac.act(obs[None], deterministic=False)[0]
+                act = self.act(obs[None], deterministic=False)[0]
             nxt, rew, term, trunc, _ = self.env.step(act)
             self.buffer.add(obs, act, rew, nxt, term)
             obs = nxt
@@ -100,8 +101,12 @@ class Trainer:
         self.env_steps_total += n_steps
         return {k: (v / n_updates).item() for k, v in sums.items()}
 
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The learner's policy: SAC's actor, or the method's own (BC trains no SAC)."""
+        return (self.sac or self.method).act(obs, deterministic)
+
     def episodes(self, n: int, deterministic: bool, rng: np.random.Generator) -> Episodes:
-        return run_episodes(self.envs[:n], lambda o: self.sac.act(o, deterministic), _seeds(rng, n),
+        return run_episodes(self.envs[:n], lambda o: self.act(o, deterministic), _seeds(rng, n),
                             self.cfg.loop.horizon)
 
     # ------------------------------------------------------------------------------- loop
@@ -110,7 +115,7 @@ class Trainer:
         t0 = time.perf_counter() - self.wall_before
         for it in range(len(self.rows), cfg.iterations):
             n_steps = min(cfg.loop.iteration_steps, cfg.steps - it * cfg.loop.iteration_steps)
-            diag = self.policy_phase(n_steps)
+            diag = self.policy_phase(n_steps) if self.sac is not None else {}
             if self.method.needs_rollouts:
                 agent = self.episodes(cfg.loop.rollouts, False, self.rng)
                 self.env_steps_total += agent.steps
@@ -148,7 +153,7 @@ class Trainer:
     def checkpoint(self, wall: float) -> None:
         state = {
             "run_id": self.cfg.run_id(), "rows": self.rows, "env_steps_total": self.env_steps_total, "wall": wall,
-            "sac": self.sac.state_dict(), "method": self.method.state_dict(),
+            "sac": self.sac.state_dict() if self.sac else None, "method": self.method.state_dict(),
             "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
             "rng": self.rng.bit_generator.state, "eval_rng": self.eval_rng.bit_generator.state,
@@ -165,7 +170,8 @@ class Trainer:
                             f"use another folder")
         self.rows, self.env_steps_total = state["rows"], state["env_steps_total"]
         self.wall_before = state["wall"]
-        self.sac.load_state_dict(state["sac"])
+        if self.sac is not None:
+            self.sac.load_state_dict(state["sac"])
         self.method.load_state_dict(state["method"])
         self.buffer.load_state_dict(state["buffer"])
         torch.set_rng_state(state["torch_rng"])

@@ -73,6 +73,10 @@ class Method:
         with torch.no_grad():
             return batch._replace(rew=self.reward(batch.obs, batch.act, batch.next_obs))
 
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The policy of a method that trains no SAC (`uses_sac = False`, e.g. BC)."""
+        raise RuntimeError(f"{self.name} acts through SAC")
+
     def update(self, agent: Episodes) -> dict[str, float]:
         """The cost update after each iteration's fresh rollouts; returns diagnostics."""
         return {}
