@@ -78,26 +78,68 @@ def run(
     envs: Annotated[str, typer.Option(help="comma-separated Gymnasium ids")],
     seeds: Annotated[str, typer.Option(help="a count (10 = seeds 0..9) or a list (3,7)")] = "1",
     steps: Annotated[int | None, typer.Option(help="policy-phase env steps per run")] = None,
-    experts: Annotated[str, typer.Option(help="expert demonstrations used (list = grid axis)")] = "16",
-    critics: Annotated[str | None, typer.Option(help="L for +soar methods (list = grid axis)")] = None,
-    clip: Annotated[str | None, typer.Option(help="sigma for +soar methods (list = grid axis)")] = None,
-    backend: Annotated[str, typer.Option(help="local (processes) | debug (in-process)")] = "local",
-    workers: Annotated[int | None, typer.Option(help="runs at once (default: CPU cores)")] = None,
+    experts: Annotated[str, typer.Option(help="expert demonstrations (list = grid axis)")] = "16",
+    critics: Annotated[str | None, typer.Option(help="L for +soar (list = grid axis)")] = None,
+    clip: Annotated[str | None, typer.Option(help="sigma for +soar (list = grid axis)")] = None,
+    backend: Annotated[str, typer.Option(
+        help="local (processes on this machine) | slurm (one job array) | debug (in-process)")
+    ] = "local",
+    workers: Annotated[int | None, typer.Option(help="local: runs at once (default: CPU cores)")
+                       ] = None,
+    threads: Annotated[int | None, typer.Option(
+        help="torch threads per run (default: 1 locally, --cpus on SLURM)")] = None,
+    parallel: Annotated[int | None, typer.Option(help="slurm: array tasks at once")] = None,
+    partition: Annotated[str | None, typer.Option(help="slurm: partition")] = None,
+    time_min: Annotated[int | None, typer.Option(
+        help="time limit per run in minutes (slurm default 1440; local: none); a run that hits "
+             "it is requeued and resumes from its checkpoint")] = None,
+    cpus: Annotated[int | None, typer.Option(help="slurm: CPUs per run (default 1)")] = None,
+    gpus: Annotated[int | None, typer.Option(help="slurm: GPUs per run (default 0)")] = None,
+    mem_gb: Annotated[float | None, typer.Option(help="slurm: memory per run in GB")] = None,
+    account: Annotated[str | None, typer.Option(help="slurm: account")] = None,
+    qos: Annotated[str | None, typer.Option(help="slurm: QOS")] = None,
+    sbatch: Annotated[list[str] | None, typer.Option(
+        help="slurm: extra #SBATCH line KEY=VALUE (repeatable), e.g. constraint=v100")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="results folder")] = Path("results"),
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
     dry_run: Annotated[bool, typer.Option(help="print the grid and exit")] = False,
     force: Annotated[bool, typer.Option(help="rerun finished runs")] = False,
+    optimism: Annotated[str, typer.Option(help="tabular: mean-std | min")] = "mean-std",
+    beta: Annotated[float, typer.Option(help="tabular: std weight of mean-std")] = 1e-3,
+    n_actions: Annotated[int, typer.Option(help="tabular: actions of the hard MDP")] = 20,
+    epsilon: Annotated[float, typer.Option(help="tabular: action 0's extra stay probability")] = 0.01,
+    gamma: Annotated[float, typer.Option(help="tabular: discount")] = 0.99,
+    iterations: Annotated[int, typer.Option(help="tabular: iterations K")] = 100,
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""
+    if "tabular-hard" in (envs or "").split(","):
+        return _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta,
+                            n_actions, epsilon, gamma, iterations)
+    from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, parse_sbatch
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
-    if steps is not None and steps <= 0:
-        raise UsageError(f"--steps must be positive, got {steps}")
-    if workers is not None and workers <= 0:
-        raise UsageError(f"--workers must be positive, got {workers}")
+    for name, value in (("steps", steps), ("workers", workers), ("threads", threads),
+                        ("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
+                        ("mem-gb", mem_gb)):
+        if value is not None and value <= 0:
+            raise UsageError(f"--{name} must be positive, got {value:g}")
+    if gpus is not None and gpus < 0:
+        raise UsageError(f"--gpus must be >= 0, got {gpus}")
+    slurm_only = [f"--{n}" for n, v in (("parallel", parallel), ("partition", partition),
+                                        ("cpus", cpus), ("gpus", gpus), ("mem-gb", mem_gb),
+                                        ("account", account), ("qos", qos), ("sbatch", sbatch))
+                  if v is not None]
+    if slurm_only and backend != "slurm":
+        raise UsageError(f"{', '.join(slurm_only)}: only with --backend slurm")
+    if workers is not None and backend == "slurm":
+        raise UsageError("--workers is for --backend local; on SLURM --parallel caps the runs "
+                         "at once")
+    slurm = SlurmOptions(partition=partition, time_min=time_min or SLURM_TIME_MIN, cpus=cpus or 1,
+                         gpus=gpus or 0, mem_gb=mem_gb, account=account, qos=qos,
+                         parallel=parallel, sbatch=parse_sbatch(sbatch))
     algo_list = parse_list(algos, str, "algos")
     env_list = parse_list(envs, str, "envs")
     for a in algo_list:
@@ -119,58 +161,169 @@ def run(
                       f"{c.sac.clip:g}", str(c.experts), c.dirname())
         out.print(t)
         out.print(f"{len(jobs)} jobs")
+        if backend == "slurm":
+            out.print(f"--backend slurm: one job array of {len(jobs)} task(s), at most "
+                      f"{min(len(jobs), parallel or 256)} at once, {slurm.time_min} min each")
         return
-    res = run_sweep(jobs, backend, workers or os.cpu_count() or 1, force, expert_dir, err)
-    if res["failed"] or res["running"] or res["pending"]:
-        raise SoarError(f"{res['failed']} of {len(jobs)} run(s) failed or did not finish; "
-                        f"see the log paths above")
+    try:
+        res = run_sweep(jobs, backend, workers or len(os.sched_getaffinity(0)), force, expert_dir,
+                        err, threads=threads, slurm=slurm,
+                        time_min=time_min if backend == "local" else None)
+    except KeyboardInterrupt:
+        raise SoarError("interrupted; unfinished runs keep their checkpoints and the same "
+                        "command resumes them") from None
+    unfinished = res["running"] + res["pending"]
+    if res["failed"] or unfinished:
+        what = [f"{n} {w}" for n, w in ((res["failed"], "failed"), (unfinished, "did not finish"))
+                if n]
+        raise SoarError(f"{' and '.join(what)} of {len(jobs)} run(s); see the log paths above")
+
+
+def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta, n_actions,
+                 epsilon, gamma, iterations) -> None:
+    from soar_cli.tabular_cmd import run_tabular_sweep
+    from soar_core.tabular import TabularConfig
+
+    if envs.split(",") != ["tabular-hard"]:
+        raise UsageError("run tabular-hard in its own command (its algorithms differ)")
+    if optimism not in ("mean-std", "min"):
+        raise UsageError(f"--optimism must be mean-std or min, got '{optimism}'")
+    if n_actions < 2 or iterations <= 0 or not 0 < gamma < 1 or beta < 0:
+        raise UsageError("tabular: need --n-actions >= 2, --iterations > 0, 0 < --gamma < 1, "
+                         "--beta >= 0")
+    stay = 1 - (1 - gamma) / gamma
+    if not 0 <= stay + epsilon <= 1:
+        raise UsageError(f"--epsilon {epsilon} makes a stay probability outside [0, 1]")
+    cfg = TabularConfig(n_actions=n_actions, epsilon=epsilon, gamma=gamma, iterations=iterations,
+                        beta=beta, optimism=optimism)
+    run_tabular_sweep(parse_list(algos, str, "algos"),
+                      positive(parse_list(critics, int, "critics"), "critics"),
+                      parse_seeds(seeds), cfg, out_dir, force, dry_run, out)
 
 
 # ------------------------------------------------------------------------ collect-experts
 @app.command("collect-experts")
 @one_line_errors
 def collect_experts(
-    envs: Annotated[str, typer.Option(help="comma-separated Gymnasium ids")],
-    steps: Annotated[int | None, typer.Option(help="SAC training steps (default: the paper's)")] = None,
-    episodes: Annotated[int, typer.Option(help="mean-action demonstrations to save")] = 64,
-    seed: Annotated[int, typer.Option()] = 0,
+    envs: Annotated[str | None, typer.Option("--envs", "--env",
+                                             help="comma-separated Gymnasium ids")] = None,
+    steps: Annotated[int | None, typer.Option(
+        help="SAC training steps (default: the paper's, 1M Hopper, 3M other MuJoCo)")] = None,
+    episodes: Annotated[int | None, typer.Option(
+        help="mean-action demonstrations to save (default 64; with --import: all)")] = None,
+    seed: Annotated[int, typer.Option(help="training seed (also seeds the random policy)")] = 0,
+    backend: Annotated[str, typer.Option(help="local | debug (both in this process)")] = "local",
     out_dir: Annotated[Path, typer.Option("--out", help="expert data folder")] = DEFAULT_ROOT,
     force: Annotated[bool, typer.Option(help="replace an existing dataset")] = False,
+    import_paths: Annotated[list[Path] | None, typer.Option(
+        "--import", help="import instead of training: the paper's folder with states.pt and "
+                         "actions.pt (or the two files), a Minari dataset, or a .npz")] = None,
+    expert_return: Annotated[float | None, typer.Option(
+        help="with --import: the demonstrator's (deterministic) return, if known")] = None,
+    export_minari: Annotated[Path | None, typer.Option(
+        help="also write each dataset as a Minari dataset under this folder")] = None,
 ) -> None:
-    """Train plain SAC on the true reward and record demonstrations with their returns."""
-    from soar_core.collect import collect_expert
+    """Train plain SAC on the true reward and record demonstrations with their returns.
 
+    A re-run of the same command resumes an interrupted training (OUT/ENV/training/).
+    With --import, demonstrations made elsewhere are checked and converted instead.
+    """
+    from soar_cli.sweep import BACKENDS
+    from soar_core.collect import RichProgress, collect_expert
+    from soar_core.experts import dataset_dir, load_expert, meta_warnings
+
+    if backend not in BACKENDS:
+        raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    if backend not in ("local", "debug"):
+        raise UsageError(f"collect-experts supports --backend local or debug for now, "
+                         f"got '{backend}'")
+    if envs is None:
+        raise UsageError("--envs (or --env) is required")
     if steps is not None and steps <= 0:
         raise UsageError(f"--steps must be positive, got {steps}")
-    if episodes <= 0:
+    if episodes is not None and episodes <= 0:
         raise UsageError(f"--episodes must be positive, got {episodes}")
     env_list = parse_list(envs, str, "envs")
     for e in env_list:
         env_info(e)
-    for e in env_list:
-        err.print(f"training an expert for {e} ...")
 
-        def show(row, e=e):
-            err.print(f"  {e} step {row['step']}: det return {row['det_return']:.1f}")
+    def num(x) -> str:
+        return "?" if x is None else f"{x:.1f}"
 
-        data = collect_expert(e, steps, episodes, seed, out_dir, force, show)
+    def finish(e: str, data) -> None:
         m = data.meta
-        out.print(f"{e}: {data.episodes} episodes, expert {m['expert_return']:.1f} "
-                  f"(stochastic {m['expert_stochastic_return']:.1f}), random {m['random_return']:.1f}"
-                  f" -> {out_dir / e}")
+        src = m.get("expert_return_source", "?")
+        out.print(f"{e}: {data.episodes} episodes ({data.steps:,} steps), expert "
+                  f"{num(m.get('expert_return'))} ({src}; stochastic "
+                  f"{num(m.get('expert_stochastic_return'))}), random "
+                  f"{num(m.get('random_return'))} -> {dataset_dir(e, out_dir)}", highlight=False,
+                  soft_wrap=True)
+        for w in meta_warnings(m):
+            err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
+        if export_minari is not None:
+            from soar_core.importers import export_minari as to_minari
+
+            out.print(f"{e}: Minari dataset -> {to_minari(data, e, export_minari, force)}",
+                      highlight=False)
+
+    if import_paths:
+        from soar_core.importers import import_expert
+
+        if len(env_list) != 1:
+            raise UsageError("--import takes exactly one --env")
+        if steps is not None:
+            raise UsageError("--steps sets the training budget; it does not apply to --import")
+        progress = RichProgress(err)
+        progress.env = env_list[0]
+        data, warns = import_expert(list(import_paths), env_list[0], out_dir, expert_return,
+                                    episodes, force, seed, progress)
+        for w in warns:
+            err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
+        finish(env_list[0], data)
+        return
+    if expert_return is not None:
+        raise UsageError("--expert-return applies to --import only (training measures it)")
+    existing = [e for e in env_list if (dataset_dir(e, out_dir) / "demos.npz").exists()]
+    if existing and not force and export_minari is None:
+        raise SoarError(f"expert data for {', '.join(existing)} already exists in {out_dir}: "
+                        f"pass --force to replace it")
+    for e in env_list:
+        if e in existing and not force:  # --export-minari of the data already there
+            info = env_info(e)
+            err.print(f"{e}: keeping the existing dataset (--force re-collects it)")
+            finish(e, load_expert(e, out_dir, info.obs_dim, info.act_dim))
+            continue
+        progress = RichProgress(err)
+        try:
+            data = collect_expert(e, steps, episodes or 64, seed, out_dir, force, progress)
+        finally:
+            progress.close()
+        finish(e, data)
 
 
 # --------------------------------------------------------------------------------- list
 def expert_entries(root: Path) -> list[dict]:
     rows = []
     for env in ENVIRONMENTS:
-        meta = read_meta(env, root)
-        if meta is not None:
-            size = sum(f.stat().st_size for f in (root / env).glob("*") if f.is_file())
-            rows.append({"env": env, "episodes": meta.get("episodes"),
-                         "expert_return": meta.get("expert_return"),
-                         "random_return": meta.get("random_return"),
-                         "path": str(root / env), "bytes": size})
+        try:
+            meta = read_meta(env, root)
+        except SoarError:
+            meta = {"problem": "meta.json unreadable"}
+        if meta is None:
+            continue
+        d = root / env
+        size = sum(f.stat().st_size for f in d.glob("*") if f.is_file())
+        if not (d / "demos.npz").is_file():
+            meta = dict(meta, problem="demos.npz missing")
+        rows.append({"env": env, "episodes": meta.get("episodes"),
+                     "expert_return": meta.get("expert_return"),
+                     "random_return": meta.get("random_return"),
+                     "expert_stochastic_return": meta.get("expert_stochastic_return"),
+                     "expert_return_source": meta.get("expert_return_source",
+                                                      "rollouts" if "train_steps" in meta
+                                                      else None),
+                     "source": meta.get("source"), "problem": meta.get("problem"),
+                     "path": str(d), "bytes": size})
     return rows
 
 
@@ -191,7 +344,8 @@ def list_(
             for i in ENVIRONMENTS.values()]
     experts = expert_entries(expert_dir)
     if as_json:
-        print(json.dumps({"algorithms": algorithm_names(), "methods": methods,
+        print(json.dumps({"algorithms": algorithm_names() + ["tabular", "tabular+soar"],
+                          "methods": methods,
                           "environments": list(ENVIRONMENTS) + list(TABULAR_ENVS),
                           "environment_info": envs, "experts": experts}, default=str))
         return
@@ -201,8 +355,8 @@ def list_(
     for m in methods:
         kind = {True: "state-only", False: "state-action", None: "-"}[m["state_only"]]
         presets = ", ".join(f"{k.split('-')[0]} {v:g}" for k, v in m["clip_presets"].items())
-        t.add_row(m["name"], kind, "yes" if m["soar"] else "no", presets or f"{m['default_clip']:g}",
-                  m["description"])
+        t.add_row(m["name"], kind, "yes" if m["soar"] else "no",
+                  presets or f"{m['default_clip']:g}", m["description"])
     out.print(t)
     t = Table(title="environments")
     for col in ("id", "obs", "act", "T", "default steps", "expert data"):
@@ -210,8 +364,15 @@ def list_(
     have = {e["env"]: e for e in experts}
     for e in envs:
         x = have.get(e["id"])
-        data = (f"{x['episodes']} eps, return {x['expert_return']:.1f} (random "
-                f"{x['random_return']:.1f}), {x['bytes'] / 1e6:.1f} MB") if x else "-"
+        data = "-"
+        if x:
+            num = lambda v: "?" if v is None else f"{v:.1f}"  # noqa: E731
+            data = (f"{x['episodes']} eps, return {num(x['expert_return'])} "
+                    f"({x['expert_return_source'] or '?'}; sto "
+                    f"{num(x['expert_stochastic_return'])}), random "
+                    f"{num(x['random_return'])}, {x['bytes'] / 1e6:.1f} MB")
+            if x["problem"]:
+                data += f" [red]{x['problem']}[/red]"
         t.add_row(e["id"], str(e["obs_dim"]), str(e["act_dim"]), str(e["horizon"]),
                   f"{e['default_steps']:,}", data)
     out.print(t)
@@ -253,15 +414,19 @@ app.command("analyze", help="Same as `soar report`.")(report)
 # ------------------------------------------------------------------------------- status
 @app.command()
 @one_line_errors
-def status(results: Annotated[Path, typer.Argument(help="results folder")] = Path("results")) -> None:
+def status(results: Annotated[Path, typer.Argument(help="results folder")] = Path("results"),
+           ) -> None:
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
-    from soar_cli.sweep import counts, outcome_table
+    from soar_cli.backends import slurm_jobs_alive
+    from soar_cli.sweep import print_outcome
 
     if not results.is_dir():
         raise SoarError(f"no results folder at {results}")
-    dirs = sorted(p.parent for p in results.glob("*/config.json"))
-    out.print(outcome_table(dirs, f"{results}"))
-    out.print(" / ".join(f"{k} {v}" for k, v in counts(dirs).items()))
+    dirs = sorted({p.parent for pattern in ("*/config.json", "*/status.json")
+                   for p in results.glob(pattern)})
+    if not dirs:
+        raise SoarError(f"no runs in {results}")
+    print_outcome(out, dirs, f"{results}", alive=slurm_jobs_alive(dirs))
 
 
 def main() -> None:

@@ -1,13 +1,24 @@
 """Training experts: plain SAC (L = 1) on the true reward, then mean-action demonstrations.
 
-The metadata records what normalisation needs (deterministic and stochastic expert return,
-uniform-random return over >= 100 episodes) and how the data was made.
+Paper settings by default (algorithms.md section 5): lr 1e-3, alpha 0.2, batch 100, random
+actions first, `EXPERT_STEPS` training steps (1M for Hopper, 3M for the other MuJoCo tasks),
+64 episodes rolled out with the mean action. The metadata records what normalisation needs
+(deterministic and stochastic expert return, uniform-random return over >= 100 episodes) and
+how the data was made.
+
+Training lives in `<root>/<env>/training/`: `config.json` (the configuration and its id),
+`checkpoint.pt` (written every few iterations by the Trainer; a re-run of the same command
+resumes from it), `curve.parquet`, and once training is over `final.pt` (the trained SAC, so a
+re-run with `--force` re-rolls the demonstrations without retraining) and `actor.pt`. A re-run
+with another configuration (other `--steps` or `--seed`) is refused with the difference spelled
+out, never silently mixed with the old training.
 """
 
 from __future__ import annotations
 
+import json
 import platform
-from collections.abc import Callable
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,17 +27,46 @@ import numpy as np
 import torch
 
 import soar_core
-from soar_core.envs import action_bounds, make_env
+from soar_core.config import RunConfig
+from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
-from soar_core.loop import Trainer
+from soar_core.loop import CHECKPOINT, Trainer
+from soar_core.results import atomic_torch_save, atomic_write_text
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
 RANDOM_EPISODES = 100
+# SAC training steps of an expert (the paper's); other envs train for their default budget.
+EXPERT_STEPS: dict[str, int] = {
+    "Hopper-v5": 1_000_000,
+    "Walker2d-v5": 3_000_000,
+    "HalfCheetah-v5": 3_000_000,
+    "Ant-v5": 3_000_000,
+    "Humanoid-v5": 3_000_000,
+}
+TRAIN_DIR, TRAIN_CONFIG, FINAL = "training", "config.json", "final.pt"
 
 
-def random_return(env_id: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -> tuple[float, float]:
+def expert_steps(env_id: str) -> int:
+    return EXPERT_STEPS.get(env_id, env_info(env_id).default_steps)
+
+
+class Progress:
+    """What a collection reports as it goes; the CLI draws it, the default ignores it."""
+
+    def training(self, env_id: str, iterations: int, done: int, steps: int) -> None:
+        """Training starts (done > 0: resumed from a checkpoint; done == iterations: reused)."""
+
+    def iteration(self, row: dict[str, Any]) -> None:
+        """One training iteration finished (row: iteration, step, det_return, ...)."""
+
+    def phase(self, text: str) -> None:
+        """A slower step after training (rollouts, random-policy return, ...)."""
+
+
+def random_return(env_id: str, episodes: int = RANDOM_EPISODES,
+                  seed: int = 0) -> tuple[float, float]:
     """Mean and std return of a uniform-random policy: the 0 of D4RL-style normalisation."""
     envs = [make_env(env_id) for _ in range(10)]
     low, high = action_bounds(envs[0])
@@ -36,51 +76,180 @@ def random_return(env_id: str, episodes: int = RANDOM_EPISODES, seed: int = 0) -
         return rng.uniform(low, high, size=(len(obs), len(low)))
 
     horizon = envs[0].spec.max_episode_steps
-    rets = np.concatenate([
-        run_episodes(envs, policy, [seed * 100_000 + b * 10 + i for i in range(10)], horizon).returns
-        for b in range(-(-episodes // 10))
-    ])
+    batches = [[seed * 100_000 + b * 10 + i for i in range(10)] for b in range(-(-episodes // 10))]
+    rets = np.concatenate([run_episodes(envs, policy, s, horizon).returns for s in batches])
     return float(rets.mean()), float(rets.std())
 
 
 def versions() -> dict[str, str]:
-    return {"soar": soar_core.__version__, "torch": torch.__version__,
-            "gymnasium": gymnasium.__version__, "numpy": np.__version__,
-            "python": platform.python_version()}
+    out = {"soar": soar_core.__version__, "torch": torch.__version__,
+           "gymnasium": gymnasium.__version__, "numpy": np.__version__,
+           "python": platform.python_version()}
+    for name in ("mujoco", "minari"):
+        try:
+            out[name] = __import__(name).__version__
+        except Exception:  # noqa: BLE001 (optional packages)
+            pass
+    return out
+
+
+def expert_config(env_id: str, steps: int | None = None, seed: int = 0,
+                  loop: dict[str, Any] | None = None) -> RunConfig:
+    """The SAC configuration an expert trains with (`loop` overrides are for tests)."""
+    cfg = resolve("sac", env_id, seed, steps or expert_steps(env_id))
+    cfg.loop.eval_episodes = 5  # a progress signal only; the saved returns come from `episodes`
+    for k, v in (loop or {}).items():
+        setattr(cfg.loop, k, v)
+    return cfg
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, f"{prefix}{k}.")
+        elif a != b and k != "device":
+            out.append(f"{prefix}{k} {a} there, {b} now")
+    return out
+
+
+def _check_training_dir(work: Path, cfg: RunConfig) -> None:
+    """Refuse to resume (or reuse) training made with another configuration."""
+    sidecar = work / TRAIN_CONFIG
+    state = [p.name for p in (work / CHECKPOINT, work / FINAL) if p.exists()]
+    if sidecar.exists() and state:
+        try:
+            old = json.loads(sidecar.read_text())
+        except (json.JSONDecodeError, OSError):
+            old = {}
+        if old.get("run_id") != cfg.run_id():
+            new = json.loads(json.dumps(cfg.to_dict(), default=str))
+            diff = _differences(old.get("config", {}), new) or ["unknown difference"]
+            raise SoarError(f"expert training in {work} ({', '.join(state)}) was made with another "
+                            f"configuration ({'; '.join(diff[:3])}): re-run with the same --steps "
+                            f"and --seed to resume it, or delete {work} to start over")
+    work.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(sidecar, json.dumps({"run_id": cfg.run_id(), "config": cfg.to_dict()},
+                                          indent=2, default=str))
+
+
+def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None) -> Trainer:
+    """Train (or resume, or reuse a finished training of) `cfg` in `work`."""
+    progress = progress or Progress()
+    _check_training_dir(work, cfg)
+    try:
+        trainer = Trainer(cfg, work)
+    except SoarError as e:  # a checkpoint from before config.json existed, of another config
+        raise SoarError(f"{e} (expert training of {cfg.env} with --steps {cfg.steps} --seed "
+                        f"{cfg.seed})") from None
+    final = work / FINAL
+    if final.exists():
+        state = torch.load(final, map_location=trainer.device, weights_only=False)
+        if state.get("run_id") == cfg.run_id():
+            trainer.sac.load_state_dict(state["sac"])
+            trainer.rows = state["rows"]
+            progress.training(cfg.env, cfg.iterations, cfg.iterations, cfg.steps)
+            return trainer
+    progress.training(cfg.env, cfg.iterations, len(trainer.rows), cfg.steps)
+    trainer.run(progress.iteration)
+    atomic_torch_save({"run_id": cfg.run_id(), "sac": trainer.sac.state_dict(),
+                       "rows": trainer.rows}, final)
+    torch.save(trainer.sac.actor.state_dict(), work / "actor.pt")
+    return trainer
 
 
 def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, seed: int = 0,
                    root: Path = DEFAULT_ROOT, force: bool = False,
-                   on_iteration: Callable[[dict[str, Any]], None] | None = None) -> ExpertData:
+                   progress: Progress | None = None,
+                   loop: dict[str, Any] | None = None) -> ExpertData:
     """Train SAC on env_id's reward, roll out `episodes` mean-action demonstrations, save them.
 
     Training checkpoints under `<root>/<env>/training/`, so an interrupted collection resumes.
     """
+    progress = progress or Progress()
     out = dataset_dir(env_id, root)
     if (out / "demos.npz").exists() and not force:
-        raise SoarError(f"expert data for {env_id} already exists at {out}: pass --force to replace it")
-    cfg = resolve("sac", env_id, seed, steps)
-    cfg.loop.eval_episodes = 5  # a progress signal only; the saved returns come from `episodes`
-    work = out / "training"
-    trainer = Trainer(cfg, work)
-    trainer.run(on_iteration)
+        raise SoarError(f"expert data for {env_id} already exists at {out}: pass --force to "
+                        f"replace it")
+    if episodes <= 0:
+        raise SoarError(f"episodes must be positive, got {episodes}")
+    cfg = expert_config(env_id, steps, seed, loop)
+    trainer = train_expert(cfg, out / TRAIN_DIR, progress)
     n = episodes
     trainer.envs += [make_env(env_id) for _ in range(max(0, n - len(trainer.envs)))]
     rng = np.random.default_rng(seed + 12345)
+    progress.phase(f"rolling out {n} deterministic and {n} stochastic episodes")
     det: Episodes = trainer.episodes(n, True, rng)
     sto: Episodes = trainer.episodes(n, False, rng)
+    progress.phase(f"measuring the uniform-random policy over {RANDOM_EPISODES} episodes")
     rand_mean, rand_std = random_return(env_id, seed=seed)
+    last = trainer.rows[-1] if trainer.rows else {}
     meta = {
-        "expert_return": float(det.returns.mean()), "expert_return_std": float(det.returns.std()),
+        "env": env_id, "expert_return": float(det.returns.mean()),
+        "expert_return_std": float(det.returns.std()),
+        "expert_return_source": "rollouts",
         "expert_stochastic_return": float(sto.returns.mean()),
         "expert_stochastic_return_std": float(sto.returns.std()),
         "random_return": rand_mean, "random_return_std": rand_std,
         "random_episodes": RANDOM_EPISODES,
-        "source": "soar collect-experts: SAC (one critic pair) on the true reward, mean-action rollouts",
-        "train_steps": cfg.steps, "seed": seed, "versions": versions(),
+        "source": "soar collect-experts: SAC (one critic pair) on the true reward, mean-action "
+                  "rollouts",
+        "train_steps": cfg.steps, "train_config_id": cfg.run_id(),
+        "train_final_eval_return": last.get("det_return"),
+        "horizon": cfg.loop.horizon, "seed": seed, "versions": versions(),
+        "train_wall_time_s": last.get("wall_time_s"),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     data = ExpertData(det.observations, det.actions, det.next_observations, det.rewards,
                       det.terminated, det.episode_lengths, meta)
     save_expert(data, env_id, root)
-    torch.save(trainer.sac.actor.state_dict(), work / "actor.pt")
     return data
+
+
+class RichProgress(Progress):
+    """A live bar (iterations, step, latest return) on a terminal; one line per event otherwise."""
+
+    def __init__(self, console):
+        self.console, self.bar, self.task = console, None, None
+        self.env, self.iterations, self.steps = "", 0, 0
+
+    def training(self, env_id: str, iterations: int, done: int, steps: int) -> None:
+        self.env, self.iterations, self.steps = env_id, iterations, steps
+        if done >= iterations:
+            self.console.print(f"{env_id}: training already finished ({steps:,} steps); reusing it")
+            return
+        what = f"resuming at iteration {done}/{iterations}" if done else \
+            f"training SAC for {steps:,} steps ({iterations} iterations)"
+        self.console.print(f"{env_id}: {what}")
+        if self.console.is_terminal:
+            from rich import progress as rp
+
+            self.bar = rp.Progress(rp.TextColumn("{task.description}"), rp.BarColumn(),
+                                   rp.MofNCompleteColumn(),
+                                   rp.TextColumn("step {task.fields[step]}"),
+                                   rp.TextColumn("return {task.fields[ret]}"),
+                                   rp.TimeElapsedColumn(), rp.TimeRemainingColumn(),
+                                   console=self.console)
+            first = min(steps, done * steps // iterations)
+            self.task = self.bar.add_task(env_id, total=iterations, completed=done,
+                                          step=f"{first:,}/{steps:,}", ret="-")
+            self.bar.start()
+
+    def iteration(self, row: dict[str, Any]) -> None:
+        step, ret, it = int(row["step"]), float(row["det_return"]), int(row["iteration"])
+        if self.bar is not None:
+            self.bar.update(self.task, completed=it, step=f"{step:,}/{self.steps:,}",
+                            ret=f"{ret:.1f}")
+        else:
+            self.console.print(f"  {self.env} iteration {it}/{self.iterations} step "
+                               f"{step:,}/{self.steps:,}: return {ret:.1f}")
+
+    def phase(self, text: str) -> None:
+        self.close()
+        self.console.print(f"  {self.env or 'import'}: {text}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None

@@ -4,19 +4,37 @@ demos.npz (numpy, compressed), all arrays flat over time with episodes back to b
   observations       [N, obs_dim] float32   s_t
   actions            [N, act_dim] float32   a_t, the action taken in s_t
   next_observations  [N, obs_dim] float32   s_{t+1}, the state a_t led to
-  rewards            [N]          float32   the environment's reward of (s_t, a_t) (never read
-                                            by the learners; kept for checks and importers)
-  terminated         [N]          bool      s_{t+1} is terminal
+                                            (so next_observations[t] == observations[t + 1]
+                                            inside an episode; checked on load)
+  rewards            [N]          float32   the environment's reward of (s_t, a_t), NaN where
+                                            unknown (never read by the learners; kept for
+                                            checks and importers)
+  terminated         [N]          bool      s_{t+1} is terminal (false at a time-limit end)
   episode_lengths    [E]          int64     sum == N
 meta.json: env, episodes, obs_dim, act_dim, expert_return / expert_return_std (deterministic,
-mean-action rollouts), expert_stochastic_return / _std, random_return / _std (uniform-random
-policy, the 0 of D4RL-style normalisation), source (how it was made), and free-form provenance.
-Anyone can produce this by hand with `numpy.savez_compressed` and `json.dump`.
+mean-action rollouts; null when unknown), expert_return_source (how that number was obtained:
+`rollouts`, `argument`, `file`, `rewards`, `replay` or `unknown`), expert_stochastic_return /
+_std, random_return / _std (uniform-random policy over `random_episodes` >= 100 episodes, the 0
+of D4RL-style normalisation), source (how the data was made), and free-form provenance
+(train_steps, seed, versions, import path, ...).
+Anyone can produce this by hand with `numpy.savez_compressed` and `json.dump`, or import a file
+with `soar collect-experts --import PATH --env ENV` (the paper's states.pt/actions.pt, a Minari
+dataset, or a plain .npz; see `soar_core.importers`).
+
+Why soar keeps its own format rather than Minari's: a dataset is two small files that numpy
+and any JSON reader open with no extra dependency, that diff and archive well, and whose six
+arrays are exactly the aligned (s_t, a_t, s_{t+1}) pairs the learners consume, so what a
+researcher inspects is what the methods see; the reference scores that normalisation needs
+(expert and random return, and where the expert return came from) sit next to the data in
+meta.json. Minari is supported at the boundary instead: `--import` reads a local Minari
+dataset and `--export-minari DIR` writes soar's data as one (with ref_min_score /
+ref_max_score set), for use with other offline-RL and imitation tools.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -27,7 +45,11 @@ import numpy as np
 
 from soar_core.errors import SoarError
 
-ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated", "episode_lengths")
+ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated",
+          "episode_lengths")
+DTYPES = {"observations": np.float32, "actions": np.float32, "next_observations": np.float32,
+          "rewards": np.float32, "terminated": np.bool_, "episode_lengths": np.int64}
+RETURN_SOURCES = ("rollouts", "argument", "file", "rewards", "replay", "unknown")
 DEFAULT_ROOT = Path("expert_data")
 
 
@@ -45,18 +67,29 @@ class ExpertData:
     def episodes(self) -> int:
         return len(self.episode_lengths)
 
+    @property
+    def steps(self) -> int:
+        return int(self.episode_lengths.sum())
+
     def first(self, n: int) -> ExpertData:
         """The first n demonstrations (the paper uses 16, or 1 in the appendix)."""
         if n > self.episodes:
-            raise SoarError(f"asked for {n} expert episodes but {self.meta.get('env')} has {self.episodes}")
+            raise SoarError(f"asked for {n} expert episodes but {self.meta.get('env')} has "
+                            f"{self.episodes}")
         end = int(self.episode_lengths[:n].sum())
-        return ExpertData(self.observations[:end], self.actions[:end], self.next_observations[:end],
-                          self.rewards[:end], self.terminated[:end], self.episode_lengths[:n].copy(),
+        return ExpertData(self.observations[:end], self.actions[:end],
+                          self.next_observations[:end], self.rewards[:end],
+                          self.terminated[:end], self.episode_lengths[:n].copy(),
                           dict(self.meta, episodes=n))
 
     def episode_slices(self) -> list[slice]:
         ends = np.cumsum(self.episode_lengths)
         return [slice(int(e - n), int(e)) for n, e in zip(self.episode_lengths, ends, strict=True)]
+
+    def episode_returns(self) -> np.ndarray:
+        """Sum of the stored rewards per episode (NaN where a reward is unknown)."""
+        starts = np.cumsum(self.episode_lengths) - self.episode_lengths
+        return np.add.reduceat(self.rewards.astype(np.float64), starts)
 
 
 def dataset_dir(env_id: str, root: Path = DEFAULT_ROOT) -> Path:
@@ -77,13 +110,22 @@ def atomic_write_bytes(path: Path, write) -> None:
         raise
 
 
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    return str(x)
+
+
 def save_expert(data: ExpertData, env_id: str, root: Path = DEFAULT_ROOT) -> Path:
     d = dataset_dir(env_id, root)
-    arrays = {k: getattr(data, k) for k in ARRAYS}
+    arrays = {k: np.asarray(getattr(data, k), DTYPES[k]) for k in ARRAYS}
     atomic_write_bytes(d / "demos.npz", lambda f: np.savez_compressed(f, **arrays))
     meta = dict(data.meta, env=env_id, episodes=data.episodes,
                 obs_dim=int(data.observations.shape[1]), act_dim=int(data.actions.shape[1]))
-    atomic_write_bytes(d / "meta.json", lambda f: f.write(json.dumps(meta, indent=2).encode()))
+    meta = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in meta.items()}  # JSON has no NaN
+    text = json.dumps(meta, indent=2, default=_json_default)
+    atomic_write_bytes(d / "meta.json", lambda f: f.write(text.encode()))
     return d
 
 
@@ -92,9 +134,12 @@ def read_meta(env_id: str, root: Path = DEFAULT_ROOT) -> dict[str, Any] | None:
     if not p.exists():
         return None
     try:
-        return json.loads(p.read_text())
-    except (json.JSONDecodeError, OSError) as e:
-        raise SoarError(f"expert metadata {p} is unreadable: {e}") from None
+        meta = json.loads(p.read_text())
+    except (json.JSONDecodeError, OSError, UnicodeDecodeError) as e:
+        raise SoarError(f"expert metadata {p} is unreadable: {str(e).splitlines()[0]}") from None
+    if not isinstance(meta, dict):
+        raise SoarError(f"expert metadata {p} is unreadable: not a JSON object")
+    return meta
 
 
 def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = None,
@@ -103,7 +148,8 @@ def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = No
     d = dataset_dir(env_id, root)
     path = d / "demos.npz"
     if not path.exists():
-        raise SoarError(f"no expert data for {env_id} at {path}: run `soar collect-experts --envs {env_id}`")
+        raise SoarError(f"no expert data for {env_id} at {path}: run "
+                        f"`soar collect-experts --envs {env_id}`")
     meta = read_meta(env_id, root) or {}
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -114,28 +160,93 @@ def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = No
     except SoarError:
         raise
     except Exception as e:  # zip/pickle/format errors all mean the same thing to the user
-        raise SoarError(f"expert file {path} is corrupt or truncated ({type(e).__name__})") from None
-    data = ExpertData(**arrays, meta=meta)
+        raise SoarError(f"expert file {path} is corrupt or truncated ({type(e).__name__}); "
+                        f"re-create it (`soar collect-experts --envs {env_id} --force`)") from None
+    data = as_expert_data(arrays, meta, path)
     validate(data, path, obs_dim, act_dim)
     return data
 
 
-def validate(data: ExpertData, path: Path, obs_dim: int | None, act_dim: int | None) -> None:
+def as_expert_data(arrays: dict[str, np.ndarray], meta: dict[str, Any],
+                   path: Path | str) -> ExpertData:
+    """Cast the arrays to soar's dtypes (a hand-made float64 file is fine); one-line errors."""
+    out = {}
+    for k in ARRAYS:
+        a = np.asarray(arrays[k])
+        if a.dtype.kind not in "biuf":
+            raise SoarError(f"expert file {path} is malformed: {k} has dtype {a.dtype}")
+        out[k] = a.astype(DTYPES[k], copy=False)
+    return ExpertData(**out, meta=meta)
+
+
+def validate(data: ExpertData, path: Path | str, obs_dim: int | None = None,
+             act_dim: int | None = None) -> None:
+    """Shapes, episode structure, NaN, and that the pairs are aligned; one-line `SoarError`s."""
     n = len(data.observations)
-    if data.observations.ndim != 2 or data.actions.ndim != 2:
-        raise SoarError(f"expert file {path} is malformed: observations and actions must be 2-D")
+    if data.observations.ndim != 2 or data.actions.ndim != 2 or data.next_observations.ndim != 2:
+        raise SoarError(f"expert file {path} is malformed: observations, next_observations and "
+                        f"actions must be 2-D [steps, dim]")
+    if data.next_observations.shape[1] != data.observations.shape[1]:
+        raise SoarError(f"expert file {path} is malformed: next_observations have size "
+                        f"{data.next_observations.shape[1]}, observations "
+                        f"{data.observations.shape[1]}")
+    if data.episode_lengths.ndim != 1 or data.rewards.ndim != 1 or data.terminated.ndim != 1:
+        raise SoarError(f"expert file {path} is malformed: rewards, terminated and "
+                        f"episode_lengths must be 1-D")
     for k in ("actions", "next_observations", "rewards", "terminated"):
         if len(getattr(data, k)) != n:
-            raise SoarError(f"expert file {path} is malformed: {k} has {len(getattr(data, k))} rows, "
-                            f"observations {n}")
-    if data.episodes == 0 or int(data.episode_lengths.sum()) != n or (data.episode_lengths <= 0).any():
-        raise SoarError(f"expert file {path} is malformed: episode_lengths do not add up to {n} steps")
+            raise SoarError(f"expert file {path} is malformed: {k} has "
+                            f"{len(getattr(data, k))} rows, observations {n}")
+    lengths = data.episode_lengths
+    if data.episodes == 0 or int(lengths.sum()) != n or (lengths <= 0).any():
+        raise SoarError(f"expert file {path} is malformed: episode_lengths do not add up to "
+                        f"{n} steps")
+    expected = data.meta.get("episodes")
+    if isinstance(expected, int) and expected != data.episodes:
+        raise SoarError(f"expert file {path} is truncated: meta.json says {expected} episodes, "
+                        f"the file holds {data.episodes}")
     if obs_dim is not None and data.observations.shape[1] != obs_dim:
-        raise SoarError(f"expert file {path} has observations of size {data.observations.shape[1]}, "
-                        f"the environment has {obs_dim}")
+        raise SoarError(f"expert file {path} has observations of size "
+                        f"{data.observations.shape[1]}, the environment has {obs_dim}")
     if act_dim is not None and data.actions.shape[1] != act_dim:
         raise SoarError(f"expert file {path} has actions of size {data.actions.shape[1]}, "
                         f"the environment has {act_dim}")
     for k in ("observations", "actions", "next_observations"):
         if not np.isfinite(getattr(data, k)).all():
             raise SoarError(f"expert file {path} contains NaN or inf in {k}")
+    inside = np.ones(n, bool)  # step t whose successor t + 1 is in the same episode
+    inside[np.cumsum(data.episode_lengths) - 1] = False
+    differs = np.zeros(n, bool)
+    differs[:-1] = (data.next_observations[:-1] != data.observations[1:]).any(axis=1)
+    bad = np.flatnonzero(inside & differs)
+    if len(bad):
+        raise SoarError(f"expert file {path} is misaligned: next_observations[{bad[0]}] != "
+                        f"observations[{bad[0] + 1}] inside an episode ({len(bad)} such steps)")
+
+
+def meta_warnings(meta: dict[str, Any] | None) -> list[str]:
+    """Non-fatal problems of a dataset's reference scores, one line each (empty: all good)."""
+    if not meta:
+        return []
+    env = meta.get("env", "?")
+    e, r = meta.get("expert_return"), meta.get("random_return")
+    out = []
+    if e is None:
+        out.append(f"{env}: the expert return is unknown (expert_return_source "
+                   f"{meta.get('expert_return_source', 'unknown')}); only raw returns can be "
+                   f"reported")
+    if r is None:
+        out.append(f"{env}: the random-policy return is unknown; D4RL-style normalisation "
+                   f"is unavailable")
+    if e is not None and r is not None and e < r:
+        out.append(f"{env}: the expert's return {e:.1f} is below the random policy's {r:.1f}; "
+                   f"the demonstrations are probably not expert data")
+    return out
+
+
+def expert_warnings(env_id: str, root: Path = DEFAULT_ROOT) -> list[str]:
+    """`meta_warnings` of env_id's dataset under root, for `soar run` to print to stderr."""
+    try:
+        return meta_warnings(read_meta(env_id, root))
+    except SoarError:
+        return []  # an unreadable meta.json is load_expert's error to report

@@ -165,7 +165,8 @@ class Trainer:
         if path is None or not path.exists():
             return False
         state = torch.load(path, map_location=self.device, weights_only=False)
-        if state.get("run_id") != self.cfg.run_id():
+        rows = state.get("rows") or [{}]  # checkpoints from before "run_id" was stored
+        if state.get("run_id", rows[-1].get("run_id")) != self.cfg.run_id():
             raise SoarError(f"checkpoint {path} belongs to another configuration; remove it or "
                             f"use another folder")
         self.rows, self.env_steps_total = state["rows"], state["env_steps_total"]

@@ -1,0 +1,120 @@
+"""SAC updates per second on one core, Hopper shapes (obs 11, act 3), batch 100, 256-256.
+
+Compares soar's batched ensemble (one forward for all 2L critics, one for all 2L targets, one
+optimizer) at L = 1 and L = 4 with a plain per-pair Python loop at L = 4. Each update includes
+what the training loop does: sampling L + 1 minibatches from the buffer and relabelling the
+critics' batches with a learned reward. All variants are timed in this one run, so the ratios
+are comparable even on a busy machine. Ends with the line interface.md defines.
+
+    python bench/critic_update.py [--seconds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.networks import RewardNet, TanhGaussianActor, mlp
+from soar_core.sac import SAC, SACConfig, optimistic_value
+
+OBS, ACT, B = 11, 3, 100
+
+
+class LoopSAC:
+    """The same algorithm written the usual way: L separate twin critics, a loop over pairs."""
+
+    def __init__(self, cfg: SACConfig):
+        self.cfg, self.L = cfg, cfg.critics
+        self.actor = TanhGaussianActor(OBS, ACT, cfg.hidden, -np.ones(ACT), np.ones(ACT))
+        self.critics = nn.ModuleList(nn.ModuleList(mlp(OBS + ACT, cfg.hidden, 1) for _ in range(2))
+                                     for _ in range(self.L))
+        self.targets = copy.deepcopy(self.critics).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=1e-3)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=1e-3)
+
+    def update(self, batch: Batch, actor_obs: torch.Tensor) -> None:
+        cfg = self.cfg
+        loss = 0.0
+        for j in range(self.L):
+            o, a, r, o2, d = (x[j] for x in batch)
+            with torch.no_grad():
+                a2, logp2 = self.actor.sample(o2)
+                x2 = torch.cat([o2, a2], -1)
+                q2 = torch.min(*(t(x2).squeeze(-1) for t in self.targets[j]))
+                y = r + cfg.gamma * (1 - d) * (q2 - cfg.alpha * logp2)
+            x = torch.cat([o, a], -1)
+            loss = loss + sum(((q(x).squeeze(-1) - y) ** 2).mean() for q in self.critics[j])
+        self.critic_opt.zero_grad()
+        loss.backward()
+        self.critic_opt.step()
+        self.critics.requires_grad_(False)
+        act, logp = self.actor.sample(actor_obs)
+        x = torch.cat([actor_obs, act], -1)
+        q_min = torch.stack([torch.min(*(q(x).squeeze(-1) for q in pair)) for pair in self.critics])
+        a_loss = (cfg.alpha * logp - optimistic_value(q_min, cfg.kappa, cfg.clip)).mean()
+        self.actor_opt.zero_grad()
+        a_loss.backward()
+        self.actor_opt.step()
+        self.critics.requires_grad_(True)
+        with torch.no_grad():
+            for p, t in zip(self.critics.parameters(), self.targets.parameters(), strict=True):
+                t.lerp_(p, 1 - cfg.polyak)
+
+
+def rate(agent, seconds: float) -> float:
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    buf = ReplayBuffer(OBS, ACT, 50_000, torch.device("cpu"))
+    n = 50_000
+    buf.obs[:], buf.next_obs[:] = rng.normal(size=(2, n, OBS)).astype(np.float32)
+    buf.act[:] = rng.uniform(-1, 1, (n, ACT))
+    buf.size = n
+    reward = RewardNet(OBS, (64, 64))
+    L = agent.L
+
+    def step() -> None:
+        idx = buf.sample_index(rng, L + 1, B)
+        batch = buf.gather(idx[:L])
+        with torch.no_grad():
+            batch = batch._replace(rew=reward(batch.next_obs))
+        agent.update(batch, torch.from_numpy(buf.obs[idx[L]]))
+
+    for _ in range(30):  # warm-up
+        step()
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(10):
+            step()
+        count += 10
+    return count / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    cpu = torch.device("cpu")
+
+    def batched(L: int) -> SAC:
+        torch.manual_seed(0)
+        return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), SACConfig(critics=L, clip=5.0), cpu)
+
+    l1 = rate(batched(1), args.seconds)
+    l4 = rate(batched(4), args.seconds)
+    loop4 = rate(LoopSAC(SACConfig(critics=4, clip=5.0)), args.seconds)
+    print(f"torch {torch.__version__}, 1 thread, batch {B}, hidden 256-256, {args.seconds:g}s each")
+    print(f"batched L=1      {l1:8.1f} updates/s")
+    print(f"batched L=4      {l4:8.1f} updates/s   (L4/L1 time ratio {l1 / l4:.2f})")
+    print(f"per-pair loop L=4{loop4:8.1f} updates/s   (loop/batched time ratio {l4 / loop4:.2f})")
+    print(f"updates/s L1={l1:.1f} L4={l4:.1f} L4_loop={loop4:.1f}")
+
+
+if __name__ == "__main__":
+    main()
