@@ -19,8 +19,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(BIN)/python -m soar_cli.demo
 
+# -rs prints why a test was skipped: the SLURM tests start a real one-node cluster
+# (tests/slurm/, needs root and apt-get) and say so when they cannot.
 test: $(STAMP)
-	OMP_NUM_THREADS=1 $(BIN)/python -m pytest tests
+	OMP_NUM_THREADS=1 $(BIN)/python -m pytest -rs tests
 
 bench: $(STAMP)
 	$(BIN)/python bench/critic_update.py

@@ -173,10 +173,14 @@ def run(
         raise SoarError("interrupted; unfinished runs keep their checkpoints and the same "
                         "command resumes them") from None
     unfinished = res["running"] + res["pending"]
-    if res["failed"] or unfinished:
-        what = [f"{n} {w}" for n, w in ((res["failed"], "failed"), (unfinished, "did not finish"))
-                if n]
-        raise SoarError(f"{' and '.join(what)} of {len(jobs)} run(s); see the log paths above")
+    problems = []
+    if res["failed"]:
+        problems.append(f"{res['failed']} of {len(jobs)} run(s) failed (log paths above)")
+    if unfinished:
+        problems.append(f"{unfinished} of {len(jobs)} not finished (queued or running "
+                        f"elsewhere: `soar status {out_dir}`)")
+    if problems:
+        raise SoarError("; ".join(problems))
 
 
 def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta, n_actions,

@@ -1,14 +1,17 @@
-"""Sweeps: expand algos x envs x seeds (x L x sigma) into runs, skip finished ones, run the rest.
+"""Sweeps: expand algos x envs x seeds (x experts x L x sigma) into runs, skip finished ones,
+resume interrupted ones, run the rest on a backend (see `soar_cli.backends`).
 
-Backends: `debug` runs in this process (for tests and pdb); `local` runs each job in its own
-process, at most `workers` at a time, each with one torch thread. The display reads each run's
-curve file, so it works the same whatever runs the jobs.
+A run's identity is the hash of its resolved configuration, so its folder is the same in every
+invocation: re-running a sweep skips runs that are done, resumes unfinished ones from their
+latest checkpoint in that folder, and leaves runs that are live elsewhere alone. `force` deletes
+a (non-live) run's folder first. The progress display and the outcome table read each run's
+status and curve files, so they work the same whatever runs the jobs, and `soar status` shows
+a sweep running elsewhere.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing as mp
+import json
 import shutil
 import time
 from dataclasses import dataclass
@@ -18,12 +21,27 @@ from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
 
+from soar_cli.backends import (
+    SlurmOptions,
+    Task,
+    check_slurm,
+    effective_state,
+    is_live,
+    run_debug,
+    run_local,
+    run_slurm,
+    slurm_jobs_alive,
+)
 from soar_core.config import RunConfig
+from soar_core.errors import UsageError
+from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
-from soar_core.results import read_curve, read_status
-from soar_core.runs import check_expert, execute, is_done, resolve
+from soar_core.results import CONFIG, atomic_write_text, read_curve, read_status, write_status
+from soar_core.runs import check_expert, resolve
 
-BACKENDS = ("local", "debug")
+BACKENDS = ("local", "slurm", "debug")
+SUBMITIT_DIR = "_submitit"  # beside the run folders: submitit's pickles and job logs
+FULL_TABLE_MAX = 40  # bigger sweeps list only the runs that are not done
 
 
 @dataclass
@@ -49,34 +67,95 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
     return list(jobs.values())
 
 
-def _init_worker(threads: int) -> None:
-    import torch
-
-    torch.set_num_threads(threads)
+# ------------------------------------------------------------------------ tables and counts
+COUNT_KEYS = ("done", "running", "failed", "pending")
 
 
-def outcome_table(run_dirs: list[Path], title: str = "runs") -> Table:
-    """One row per run: state, progress and latest return, read from its files."""
-    t = Table(title=title)
-    for col in ("run", "state", "step", "det return", "note"):
-        t.add_column(col)
+def states_of(run_dirs: list[Path], alive: set[str] | None = None) -> dict[Path, str]:
+    """Each run's effective state; `alive` as for `backends.is_live` (None: trust SLURM runs)."""
+    return {d: effective_state(d, alive) for d in run_dirs}
+
+
+def counts(run_dirs: list[Path], states: dict[Path, str] | None = None) -> dict[str, int]:
+    """done / running / failed / pending; an interrupted run (resumable) counts as pending."""
+    states = states if states is not None else states_of(run_dirs)
+    c = dict.fromkeys(COUNT_KEYS, 0)
     for d in run_dirs:
-        st = read_status(d)
+        s = states[d]
+        c[s if s in c else "pending"] += 1
+    return c
+
+
+def summary_line(run_dirs: list[Path], states: dict[Path, str]) -> str:
+    text = " / ".join(f"{k} {v}" for k, v in counts(run_dirs, states).items())
+    stale = sum(s == "interrupted" for s in states.values())
+    return text + (f" ({stale} interrupted: the same `soar run` resumes them)" if stale else "")
+
+
+def _total_steps(d: Path) -> int | None:
+    try:
+        return int(json.loads((d / CONFIG).read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _note(d: Path, state: str, st: dict) -> str:
+    if state == "failed":
+        return st.get("error", "") + (f"  log: {st['log']}" if st.get("log") else "")
+    if state == "interrupted":
+        if (d / CHECKPOINT).exists():
+            return "resumes from its checkpoint"
+        return "no checkpoint yet: restarts from scratch"
+    if state == "running":
+        where = " ".join(str(st[k]) for k in ("job", "host") if st.get(k))
+        resumed = f", resumed at iteration {st['resumed_from']}" if st.get("resumed_from") else ""
+        return where + resumed
+    if state == "pending" and st.get("requeued"):
+        return "requeued (preempted or timed out)"
+    return ""
+
+
+def outcome_table(run_dirs: list[Path], title: str = "runs",
+                  states: dict[Path, str] | None = None) -> Table:
+    """One row per run: state, progress and latest return, read from its files."""
+    states = states if states is not None else states_of(run_dirs)
+    rows = []
+    for d in run_dirs:
         curve = read_curve(d)
+        total = _total_steps(d)
         step = ret = ""
         if curve is not None and len(curve):
             step, ret = str(int(curve["step"].iloc[-1])), f"{curve['det_return'].iloc[-1]:.1f}"
-        note = st.get("error", "") + (f"  log: {st['log']}" if st.get("log") else "")
-        t.add_row(d.name, st.get("state", "?"), step, ret, note)
+        if total and states[d] != "done":
+            step = f"{step or 0}/{total}"
+        rows.append((d.name, states[d], step, ret, _note(d, states[d], read_status(d))))
+    t = Table(title=title)
+    # run ids and log paths are folded, never cut; the note column only where a run has one
+    notes = any(r[4] for r in rows)
+    for col in ("run", "state", "step", "det return") + (("note",) if notes else ()):
+        t.add_column(col, overflow="fold")
+    for r in rows:
+        t.add_row(*(r if notes else r[:4]))
     return t
 
 
-def counts(run_dirs: list[Path]) -> dict[str, int]:
-    c = {"done": 0, "running": 0, "failed": 0, "pending": 0}
-    for d in run_dirs:
-        s = read_status(d).get("state", "pending")
-        c[s if s in c else "pending"] += 1
-    return c
+def print_outcome(console: Console, run_dirs: list[Path], title: str,
+                  alive: set[str] | None = None) -> dict[str, int]:
+    """The outcome table (big sweeps: only runs not done), the summary line; returns counts."""
+    states = states_of(run_dirs, alive)
+    shown = run_dirs
+    if len(run_dirs) > FULL_TABLE_MAX:
+        shown = [d for d in run_dirs if states[d] != "done"]
+        title += f" ({len(run_dirs) - len(shown)} done runs not listed)"
+    if shown:
+        console.print(outcome_table(shown, title, states))
+    for d in run_dirs:  # unwrapped, so that each log path can be copied whole
+        if states[d] == "failed":
+            st = read_status(d)
+            console.print(f"failed: {d.name}: {st.get('error', '?')}\n  log: {st.get('log', '-')}",
+                          highlight=False, soft_wrap=True)
+    console.print(summary_line(run_dirs, states))
+    return counts(run_dirs, states)
 
 
 class _Display:
@@ -86,52 +165,89 @@ class _Display:
         self.dirs = dirs
 
     def __rich__(self):
-        c = counts(self.dirs)
-        head = " / ".join(f"{k} {v}" for k, v in c.items())
-        running = [d for d in self.dirs if read_status(d).get("state") == "running"]
-        return Group(f"[bold]runs[/bold]: {head}", outcome_table(running, "running"))
+        states = states_of(self.dirs)  # the sweep knows its SLURM jobs: no squeue per refresh
+        running = [d for d in self.dirs if states[d] == "running"]
+        return Group(f"[bold]runs[/bold]: {summary_line(self.dirs, states)}",
+                     outcome_table(running, "running", states))
+
+
+# ------------------------------------------------------------------------------- the sweep
+def _prepare(job: Job) -> Task:
+    """The run's folder with its config and a pending status, so `soar status` sees it."""
+    d = job.run_dir
+    d.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(d / CONFIG, json.dumps(job.cfg.to_dict(), indent=2, default=str))
+    write_status(d, "pending")
+    return Task(job.cfg.to_dict(), d.resolve())
 
 
 def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: bool = False,
               expert_root: Path = Path("expert_data"), console: Console | None = None,
-              threads: int = 1) -> dict[str, int]:
-    """Run every job not already done; returns the outcome counts. Never raises for a run."""
+              threads: int | None = None, slurm: SlurmOptions | None = None,
+              time_min: int | None = None) -> dict[str, int]:
+    """Run every job not already done; returns the outcome counts. Never raises for a run.
+
+    threads: torch threads per run (default: 1 locally, `slurm.cpus` on SLURM, unchanged in
+    debug). time_min: the local backend's per-run time limit (default: none in practice).
+    """
+    if backend not in BACKENDS:
+        raise UsageError(f"backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     console = console or Console(stderr=True)
+    slurm = slurm or SlurmOptions()
     for job in jobs:  # fail fast on missing/corrupt expert data, before anything starts
         check_expert(job.cfg, expert_root)
-    todo = []
-    for job in jobs:
-        if force and job.run_dir.exists():
-            shutil.rmtree(job.run_dir)
-        if not is_done(job.run_dir):
-            todo.append(job)
-    skipped = len(jobs) - len(todo)
-    if skipped:
-        console.print(f"skipping {skipped} finished run(s); --force reruns them")
+    if backend == "slurm":
+        check_slurm()
     dirs = [j.run_dir for j in jobs]
-    live = Live(_Display(dirs), console=console, refresh_per_second=1, transient=True) \
-        if console.is_terminal else None
+    alive = slurm_jobs_alive([d for d in dirs if d.exists()])
+    todo, elsewhere, done, resumed = [], 0, 0, 0
+    for job in jobs:
+        d = job.run_dir
+        if d.exists() and is_live(d, alive):  # never run or delete a run that is live elsewhere
+            elsewhere += 1
+            continue
+        if force and d.exists():
+            shutil.rmtree(d)
+        elif read_status(d).get("state") == "done":
+            done += 1
+            continue
+        resumed += (d / CHECKPOINT).exists()
+        todo.append(job)
+    if done:
+        console.print(f"skipping {done} finished run(s); --force reruns them")
+    if elsewhere:
+        unsure = " (squeue failed, so their SLURM jobs count as alive)" if alive is None else ""
+        console.print(f"leaving {elsewhere} run(s) alone: queued or running elsewhere{unsure}; "
+                      f"`soar status` follows them")
+    if resumed:
+        console.print(f"resuming {resumed} unfinished run(s) from their checkpoints")
+    if todo:
+        _execute([_prepare(j) for j in todo], backend, workers, expert_root.resolve(), console,
+                 threads, slurm, time_min, dirs[0].parent / SUBMITIT_DIR)
+    return print_outcome(console, dirs, "outcome", alive=None)
+
+
+def _execute(tasks: list[Task], backend: str, workers: int, expert_root: Path, console: Console,
+             threads: int | None, slurm: SlurmOptions, time_min: int | None,
+             folder: Path) -> None:
+    live = Live(_Display([t.run_dir for t in tasks]), console=console, refresh_per_second=1,
+                transient=True) if console.is_terminal else None
+
+    def report(task: Task, state: str) -> None:
+        if not live:
+            console.print(f"{state}: {task.run_dir.name}", highlight=False)
+
     if live:
         live.start()
     try:
         if backend == "debug":
-            for job in todo:
-                state = execute(job.cfg.to_dict(), str(job.run_dir), str(expert_root))
-                if not live:
-                    console.print(f"{state}: {job.run_dir.name}")
+            run_debug(tasks, expert_root, report)
+        elif backend == "local":
+            run_local(tasks, expert_root, folder, report, workers, threads or 1, time_min)
         else:
-            ctx = mp.get_context("spawn")
-            with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                        initargs=(threads,)) as pool:
-                futs = {pool.submit(execute, j.cfg.to_dict(), str(j.run_dir), str(expert_root)): j
-                        for j in todo}
-                for fut in cf.as_completed(futs):
-                    state = fut.result() if fut.exception() is None else "failed"
-                    if not live:
-                        console.print(f"{state}: {futs[fut].run_dir.name}")
+            run_slurm(tasks, expert_root, folder, report, slurm, threads or slurm.cpus,
+                      log=lambda m: console.print(m, highlight=False))
     finally:
         if live:
             time.sleep(0.05)
             live.stop()
-    console.print(outcome_table(dirs, "outcome"))
-    return counts(dirs)

@@ -80,7 +80,8 @@ ENV_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # Cheap environments: shorter iterations so a run shows learning within minutes on a CPU.
     "Pendulum-v1": {
         "loop": {"iteration_steps": 1000, "horizon": 200, "rollouts": 10, "eval_episodes": 10},
-        "method": {"reward_lr": 1e-3, "reward_steps": 5},
+        # CSIL's 10 epochs at lr 1e-4 are ~130 steps on 3200 pairs: a prior worse than random
+        "method": {"reward_lr": 1e-3, "reward_steps": 5, "bc_lr": 1e-3, "bc_epochs": 100},
     },
     "InvertedPendulum-v5": {
         "loop": {"iteration_steps": 2000, "eval_episodes": 10},

@@ -152,7 +152,8 @@ class Trainer:
     # ------------------------------------------------------------------------- checkpoint
     def checkpoint(self, wall: float) -> None:
         state = {
-            "run_id": self.cfg.run_id(), "rows": self.rows, "env_steps_total": self.env_steps_total, "wall": wall,
+            "run_id": self.cfg.run_id(), "rows": self.rows, "wall": wall,
+            "env_steps_total": self.env_steps_total,
             "sac": self.sac.state_dict() if self.sac else None, "method": self.method.state_dict(),
             "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,

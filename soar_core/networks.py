@@ -100,3 +100,52 @@ class RewardNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x).squeeze(-1).clamp(-self.clip, self.clip)
+
+
+class ClampedMLP(nn.Module):
+    """A scalar logit (a discriminator): MLP with a chosen activation, output clamped to +-clip."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], clip: float = 10.0,
+                 act: type[nn.Module] = nn.Tanh):
+        super().__init__()
+        self.net = mlp(in_dim, hidden, 1, act)
+        self.clip = clip
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x).squeeze(-1).clamp(-self.clip, self.clip)
+
+
+class ResidualTanhDiscriminator(nn.Module):
+    """f-IRL's (RKL's) state discriminator: Linear(d, h), then `blocks` residual blocks
+    x <- x + tanh(W x + b), then Linear(h, 1); the logit is clamped to +-clip."""
+
+    def __init__(self, in_dim: int, hidden: int = 128, blocks: int = 2, clip: float = 10.0):
+        super().__init__()
+        self.first = nn.Linear(in_dim, hidden)
+        self.blocks = nn.ModuleList(nn.Linear(hidden, hidden) for _ in range(blocks))
+        self.last = nn.Linear(hidden, 1)
+        self.clip = clip
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.first(x)
+        for block in self.blocks:
+            h = h + torch.tanh(block(h))
+        return self.last(h).squeeze(-1).clamp(-self.clip, self.clip)
+
+
+class SquashedGaussianPolicy(TanhGaussianActor):
+    """A tanh-squashed Gaussian on the action box with an exact log-density of given actions
+    (BC and CSIL's q(a|s)); sampling and the deterministic (mean) action are the actor's.
+
+    The density lives on the open box, like the uniform prior p(a) it is compared with. Actions
+    on (or numerically at) the boundary are pulled `eps` inside, in units of the half-width,
+    before atanh, so log q stays finite.
+    """
+
+    def log_prob(self, obs: torch.Tensor, act: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+        mean, log_std = self._dist(obs)
+        y = ((act - self.bias) / self.scale).clamp(-1.0 + eps, 1.0 - eps)
+        u = torch.atanh(y)
+        logp = (-0.5 * ((u - mean) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi))
+        logp = logp - torch.log1p(-y * y)  # log |d tanh(u)/du| = log(1 - y^2)
+        return logp.sum(-1) - torch.log(self.scale).sum()

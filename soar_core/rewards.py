@@ -1,4 +1,5 @@
-"""The learned reward r_theta shared by the IRL methods (ML-IRL, RKL, OPT-AIL).
+"""The learned reward r_theta shared by the IRL methods (ML-IRL, RKL, OPT-AIL), and the
+discriminator trainer shared by RKL and GAIL, and the behavioural cloning shared by CSIL and BC.
 
 State-only rewards read the state a transition lands in, r(s_{t+1}): the critic of (s_t, a_t) is
 credited for where a_t leads, and the cost update scores the visited states s_1..s_T of expert
@@ -9,9 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+from torch.nn import functional as F
 
-from soar_core.networks import RewardNet
+from soar_core.networks import RewardNet, SquashedGaussianPolicy
 
 
 @dataclass
@@ -56,3 +59,60 @@ class LearnedReward:
 def ml_irl_loss(r_agent: torch.Tensor, r_expert: torch.Tensor, horizon: int) -> torch.Tensor:
     """T (mean_agent r - mean_expert r): minimising it raises r on expert data, lowers it on ours."""
     return horizon * (r_agent.mean() - r_expert.mean())
+
+
+def ml_irl_update(reward: LearnedReward, agent: tuple[torch.Tensor, ...],
+                  expert: tuple[torch.Tensor, ...], steps: int, horizon: int) -> dict[str, float]:
+    """ML-IRL's cost update (`steps` Adam steps of `ml_irl_loss`); agent/expert are
+    (obs, act, next_obs) tensors. Shared by the methods that reuse it (OPT-AIL)."""
+    for _ in range(steps):
+        r_agent, r_expert = reward(*agent), reward(*expert)
+        loss = ml_irl_loss(r_agent, r_expert, horizon)
+        reward.step(loss)
+    return {"cost_loss": loss.item(), "reward_expert": r_expert.mean().item(),
+            "reward_agent": r_agent.mean().item()}
+
+
+def train_discriminator(net: torch.nn.Module, opt: torch.optim.Optimizer, expert: torch.Tensor,
+                        agent: torch.Tensor, steps: int, batch: int,
+                        rng: np.random.Generator) -> dict[str, float]:
+    """`steps` Adam steps of binary cross-entropy on logits, expert rows labelled 1 and agent
+    rows 0; each step draws `batch` rows of each (with replacement) with the run's rng.
+    Shared by RKL (D(s)) and GAIL (D(s, a)). Returns the last step's loss and accuracies."""
+    dev = expert.device
+    ie = torch.as_tensor(rng.integers(0, len(expert), size=(steps, batch)), device=dev)
+    ia = torch.as_tensor(rng.integers(0, len(agent), size=(steps, batch)), device=dev)
+    labels = torch.cat([torch.ones(batch, device=dev), torch.zeros(batch, device=dev)])
+    for k in range(steps):
+        logits = net(torch.cat([expert[ie[k]], agent[ia[k]]]))
+        loss = F.binary_cross_entropy_with_logits(logits, labels)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        le, la = logits[:batch], logits[batch:]
+        return {"disc_loss": loss.item(), "disc_acc_expert": (le > 0).float().mean().item(),
+                "disc_acc_agent": (la < 0).float().mean().item()}
+
+
+def behaviour_clone(policy: SquashedGaussianPolicy, opt: torch.optim.Optimizer, obs: torch.Tensor,
+                    act: torch.Tensor, steps: int, batch: int, rng: np.random.Generator,
+                    eps: float = 1e-4) -> dict[str, float]:
+    """`steps` Adam steps of the negative log-likelihood -log q(a|s) on expert pairs, in shuffled
+    epochs of minibatches of `batch` (the last one of an epoch may be smaller). Shared by CSIL's
+    prior q(a|s) and BC. Returns the mean NLL over the last epoch's worth of steps."""
+    n = len(obs)
+    per_epoch = -(-n // batch)
+    losses: list[torch.Tensor] = []
+    order = np.empty(0, np.int64)
+    for k in range(steps):
+        j = k % per_epoch
+        if j == 0:
+            order = rng.permutation(n)
+        i = torch.as_tensor(order[j * batch:(j + 1) * batch], device=obs.device)
+        loss = -policy.log_prob(obs[i], act[i], eps).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        losses.append(loss.detach())
+    return {"bc_nll": torch.stack(losses[-per_epoch:]).mean().item() if losses else float("nan")}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 import traceback
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ from soar_core.config import LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError
 from soar_core.experts import DEFAULT_ROOT, load_expert
-from soar_core.loop import train
+from soar_core.loop import Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
 from soar_core.results import CONFIG, LOG, atomic_write_text, read_status, write_status
 from soar_core.sac import SACConfig
@@ -59,24 +60,45 @@ def is_done(run_dir: Path) -> bool:
     return read_status(run_dir).get("state") == "done"
 
 
-def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT)) -> str:
+def log_event(run_dir: Path, message: str) -> None:
+    """One time-stamped line in the run's log.txt (attempts, resumes, outcome, tracebacks)."""
+    with open(run_dir / LOG, "a") as f:
+        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+
+
+def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT),
+            info: dict[str, Any] | None = None) -> str:
     """Run one configuration into run_dir (resuming a checkpoint there). Picklable for workers.
 
     Returns the final state; failures are recorded in status.json and log.txt, not raised, so
-    one failing run never stops a sweep.
+    one failing run never stops a sweep. `info` (host, pid, job id...) is kept in status.json;
+    log.txt gets a line per attempt saying whether it started fresh or resumed, and where.
     """
     cfg = RunConfig.from_dict(cfg_dict)
     d = Path(run_dir)
     d.mkdir(parents=True, exist_ok=True)
+    info = {"started": time.time(), **(info or {})}
+    where = " ".join(f"{k}={info[k]}" for k in ("host", "pid", "job") if info.get(k) is not None)
+    where = f" ({where})" if where else ""
     atomic_write_text(d / CONFIG, json.dumps(cfg.to_dict(), indent=2, default=str))
-    write_status(d, "running")
+    write_status(d, "running", **info)
     try:
-        df = train(cfg, d, Path(expert_root))
+        trainer = Trainer(cfg, d, Path(expert_root))
+        if trainer.rows:  # a checkpoint was found: the curve goes on from its last row
+            info["resumed_from"] = len(trainer.rows)
+            write_status(d, "running", **info)
+            log_event(d, f"resumed from checkpoint at iteration {len(trainer.rows)}"
+                         f"/{cfg.iterations}{where}")
+        else:
+            log_event(d, f"started: {cfg.iterations} iterations{where}")
+        df = trainer.run()
     except Exception as e:  # recorded for the outcome table; the sweep goes on
-        (d / LOG).write_text(traceback.format_exc())
+        log_event(d, "failed:\n" + traceback.format_exc())
         msg = str(e) if isinstance(e, SoarError) else f"{type(e).__name__}: {e}"
         write_status(d, "failed", error=msg.splitlines()[0] if msg else type(e).__name__,
-                     log=str(d / LOG))
+                     log=str(d / LOG), **info)
         return "failed"
-    write_status(d, "done", final_det_return=float(df["det_return"].iloc[-1]), rows=len(df))
+    final = float(df["det_return"].iloc[-1])
+    write_status(d, "done", final_det_return=final, rows=len(df), finished=time.time(), **info)
+    log_event(d, f"done: {len(df)} iterations, final det return {final:.1f}")
     return "done"

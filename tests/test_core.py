@@ -42,10 +42,10 @@ def filled_buffer(n: int = 200, env_reward: float = float("nan")) -> ReplayBuffe
 def fake_expert(n_eps: int = 3, T: int = 10) -> ExpertData:
     rng = np.random.default_rng(1)
     n = n_eps * T
-    return ExpertData(rng.normal(1.0, 0.1, (n, OBS)).astype(np.float32),
-                      rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
-                      rng.normal(1.0, 0.1, (n, OBS)).astype(np.float32),
-                      np.zeros(n, np.float32), np.zeros(n, bool), np.full(n_eps, T), {})
+    states = rng.normal(1.0, 0.1, (n_eps, T + 1, OBS)).astype(np.float32)  # s_0..s_T per episode
+    return ExpertData(states[:, :-1].reshape(n, OBS), rng.uniform(-1, 1, (n, ACT)).astype(np.float32),
+                      states[:, 1:].reshape(n, OBS), np.zeros(n, np.float32), np.zeros(n, bool),
+                      np.full(n_eps, T), {})
 
 
 def ctx(expert: ExpertData | None = None) -> Context:

@@ -6,11 +6,21 @@ from dataclasses import dataclass
 
 from soar_core.errors import UsageError
 from soar_core.methods.base import Method
+from soar_core.methods.bc import BC
+from soar_core.methods.csil import CSIL
+from soar_core.methods.gail import GAIL
 from soar_core.methods.ml_irl import MLIRL, MLIRLSA
+from soar_core.methods.opt_ail import OptAIL, OptAILSA
+from soar_core.methods.rkl import RKL
 from soar_core.methods.sac_rl import TrueRewardSAC
+from soar_core.methods.sqil import SQIL
 
-METHODS: dict[str, type[Method]] = {m.name: m for m in (MLIRL, MLIRLSA, TrueRewardSAC)}
-ALIASES = {"maxentirl": "ml-irl", "maxentirl_sa": "ml-irl-sa", "cisl": "csil"}
+METHODS: dict[str, type[Method]] = {
+    m.name: m
+    for m in (MLIRL, MLIRLSA, RKL, CSIL, GAIL, SQIL, OptAIL, OptAILSA, BC, TrueRewardSAC)
+}
+ALIASES = {"maxentirl": "ml-irl", "maxentirl_sa": "ml-irl-sa", "cisl": "csil", "f-irl": "rkl",
+           "firl": "rkl", "opt_ail": "opt-ail", "opt_ail_sa": "opt-ail-sa"}
 SOAR_SUFFIX = "+soar"
 SOAR_CRITICS = 4  # L of every published +soar run
 

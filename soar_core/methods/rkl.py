@@ -1,0 +1,116 @@
+"""RKL (f-IRL with the reverse KL, Ni et al. 2020; paper Alg. 8): a state discriminator D(s)
+estimates log rho_E(s) / rho_pi(s); the state-only reward r(s) takes one Adam step (the ML-IRL
+reward net and optimiser) on the sample covariance
+
+    loss = (mean_i(t1_i t2_i) - mean_i(t1_i) mean_i(t2_i)) / T,
+    t1_i = -sum_t D(s_t) (D fixed),   t2_i = sum_t r(s_t),
+
+over the iteration's agent rollouts plus `demos` expert demonstrations (resampled without
+replacement when there are at least `demos`, with replacement otherwise). Minimising it raises r
+on the trajectories D finds expert-like.
+
+States: like every state-only reward here, r reads s' (the state a transition lands in, see
+`soar_core.rewards`), so D is trained on, and the sums run over, next_observations s_1..s_T of
+expert and agent alike: the states D scores are exactly the ones SAC's reward is read on.
+D is trained each iteration (BCE, expert = 1, agent = 0) and never reinitialised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from soar_core.methods.base import Context, Method, to_tensor
+from soar_core.networks import ResidualTanhDiscriminator
+from soar_core.rewards import LearnedReward, RewardConfig, train_discriminator
+from soar_core.rollout import Episodes
+
+DISC_BLOCKS = {"Ant-v5": 5}  # residual blocks where `disc_blocks` is None (2 elsewhere)
+
+
+@dataclass
+class RKLConfig(RewardConfig):
+    disc_hidden: int = 128
+    disc_blocks: int | None = None  # None: the paper's per-env depth (5 on Ant-v5, 2 elsewhere)
+    disc_steps: int = 1200  # Adam steps per iteration
+    disc_batch: int = 800  # expert rows and agent rows per step (800 + 800)
+    disc_lr: float = 3e-4
+    disc_weight_decay: float = 1e-4
+    disc_clip: float = 10.0  # logits clamped to +-10
+    demos: int = 10  # expert trajectories in the covariance
+
+
+def trajectory_sums(values: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Per-trajectory sums of flat per-step values (trajectories back to back)."""
+    seg = torch.repeat_interleave(torch.arange(len(lengths), device=values.device), lengths)
+    out = torch.zeros(len(lengths), dtype=values.dtype, device=values.device)
+    return out.index_add(0, seg, values)
+
+
+def rkl_loss(logits: torch.Tensor, rewards: torch.Tensor, lengths: torch.Tensor,
+             horizon: int) -> torch.Tensor:
+    """(mean(t1 t2) - mean(t1) mean(t2)) / T with t1 = -sum logit, t2 = sum r per trajectory."""
+    t1 = -trajectory_sums(logits.detach(), lengths)
+    t2 = trajectory_sums(rewards, lengths)
+    return ((t1 * t2).mean() - t1.mean() * t2.mean()) / horizon
+
+
+class RKL(Method):
+    name = "rkl"
+    description = "f-IRL reverse KL: state discriminator + covariance step of r(s')"
+    state_only = True
+    Config = RKLConfig
+    clip_presets = {"Hopper-v5": 50, "Walker2d-v5": 30, "Ant-v5": 0.8, "Humanoid-v5": 100,
+                    "HalfCheetah-v5": 500}
+
+    def __init__(self, ctx: Context, cfg: RKLConfig):
+        super().__init__(ctx, cfg)
+        dev = ctx.device
+        self.r = LearnedReward(ctx.obs_dim, ctx.act_dim, True, cfg, dev)
+        blocks = cfg.disc_blocks if cfg.disc_blocks is not None else DISC_BLOCKS.get(ctx.env_id, 2)
+        self.disc = ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, blocks,
+                                              cfg.disc_clip).to(dev)
+        self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
+                                         weight_decay=cfg.disc_weight_decay)
+        e = ctx.expert
+        self.expert_s = to_tensor(e.next_observations, dev)
+        self.expert_slices = e.episode_slices()
+
+    def reward(self, obs, act, next_obs):
+        return self.r(obs, act, next_obs)
+
+    def update(self, agent: Episodes) -> dict[str, float]:
+        cfg, ctx, dev = self.cfg, self.ctx, self.ctx.device
+        agent_s = to_tensor(agent.next_observations, dev)
+        diag = train_discriminator(self.disc, self.disc_opt, self.expert_s, agent_s,
+                                   cfg.disc_steps, cfg.disc_batch, ctx.rng)
+        n_e = len(self.expert_slices)
+        picks = ctx.rng.choice(n_e, size=cfg.demos, replace=n_e < cfg.demos)
+        demo_s = torch.cat([self.expert_s[self.expert_slices[i]] for i in picks])
+        states = torch.cat([agent_s, demo_s])
+        lengths = torch.as_tensor(
+            [*agent.episode_lengths, *(self.expert_slices[i].stop - self.expert_slices[i].start
+                                       for i in picks)], device=dev)
+        with torch.no_grad():
+            logits = self.disc(states)
+        zeros = torch.zeros(0, device=dev)  # a state-only reward reads no obs/act
+        for _ in range(cfg.reward_steps):
+            loss = rkl_loss(logits, self.r(zeros, zeros, states), lengths, ctx.horizon)
+            self.r.step(loss)
+        n_a = len(agent_s)
+        with torch.no_grad():
+            r_all = self.r(zeros, zeros, states)
+        return {**diag, "cost_loss": loss.item(), "reward_agent": r_all[:n_a].mean().item(),
+                "reward_expert": r_all[n_a:].mean().item(),
+                "logit_agent": logits[:n_a].mean().item(),
+                "logit_expert": logits[n_a:].mean().item()}
+
+    def state_dict(self):
+        return {"reward": self.r.state_dict(), "disc": self.disc.state_dict(),
+                "disc_opt": self.disc_opt.state_dict()}
+
+    def load_state_dict(self, state):
+        self.r.load_state_dict(state["reward"])
+        self.disc.load_state_dict(state["disc"])
+        self.disc_opt.load_state_dict(state["disc_opt"])
