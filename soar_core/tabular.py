@@ -3,10 +3,11 @@
 What the experiment shows: the costs are state-only, so the only thing that singles out the
 expert's action (action 0 in s0, which leaves s0 slightly less often) is the estimated transition
 kernel. Each critic is a count table fed one fresh trajectory per iteration, and unvisited
-kernels are uniform, i.e. pessimistic here. With one critic an unlucky seed stops playing action 0
-before it has seen it, and stays stuck on a worse action. A few critics combined optimistically
-(mean - beta std, or min) fix that; too many critics waste trajectories (L per iteration), and
-`min` over many critics is so optimistic that every action looks as good as action 0.
+kernels are uniform, i.e. pessimistic here. With one critic an unlucky seed (action 0 unvisited
+early, or seen leaving s0 once) drops action 0 before its estimate is right and locks onto a wrong
+action, worth 50, less than the uniform policy. A few critics combined optimistically (mean - beta
+std, or min) fix that; too many waste trajectories (L per iteration), and `min` over many critics
+is so optimistic that every action looks as good as action 0 (the policy stays near uniform).
 
 Everything is vectorised over seeds and critics (leading [seeds, L] axes); only the iteration
 loop is in Python. Each seed draws from its own numpy Generator, so a seed's curve does not
@@ -30,7 +31,16 @@ class HardMDP:
     n_actions: int = 20
     epsilon: float = 0.01
     gamma: float = 0.99
-    n_states: int = 2
+
+    @property
+    def n_states(self) -> int:
+        return 2
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.gamma < 1.0 and self.n_actions >= 1):
+            raise ValueError("need 0 < gamma < 1 and at least one action")
+        if not 0.0 <= self.epsilon <= (1.0 - self.gamma) / self.gamma:
+            raise ValueError("epsilon must lie in [0, (1-gamma)/gamma] so P[s0, 0] is a distribution")
 
     @property
     def P(self) -> np.ndarray:
@@ -40,7 +50,7 @@ class HardMDP:
         P[0, :, 0] = stay
         P[0, 0, 0] = stay + self.epsilon
         P[1, :, 1] = stay
-        P[0, :, 1] = 1.0 - P[0, :, 0]
+        P[0, :, 1] = np.maximum(1.0 - P[0, :, 0], 0.0)  # exactly 0 when epsilon is at its max
         P[1, :, 0] = 1.0 - P[1, :, 1]
         return P
 
@@ -58,7 +68,7 @@ class HardMDP:
 def value_iteration(mdp: HardMDP, tol: float = 1e-10) -> np.ndarray:
     """Optimal deterministic policy pi[s, a] (one-hot) for the true reward."""
     P, r, V = mdp.P, mdp.reward, np.zeros(2)
-    while True:
+    for _ in range(100_000):  # a gamma-contraction: converges long before this
         Q = r[:, None] + mdp.gamma * P @ V
         V_new = Q.max(axis=1)
         if np.max(np.abs(V_new - V)) < tol:
@@ -148,8 +158,12 @@ def _occupancy(
 
 @dataclass(frozen=True)
 class TabularConfig:
-    """Defaults are the paper's. horizon=None: critic trajectories have geometric length
-    (stop with prob 1-gamma per step, like the occupancy sampler); an int fixes the length."""
+    """Defaults are the paper's. The spec leaves the critics' trajectory length open: we use
+    the effective horizon round(1/(1-gamma)) = 100 (horizon=None), or a given fixed length, or
+    with geometric=True a geometric length like the occupancy sampler. Only the fixed horizon
+    reproduces results.md's "a few critics fix it": over 500 seeds, mean-std got stuck on
+    7 (L=1) vs 0 (L=3) with it, and on 17 vs 11 with geometric lengths, whose many very short
+    trajectories leave actions unvisited (uniform kernel, i.e. pessimistic) in some critic."""
 
     n_actions: int = 20
     epsilon: float = 0.01
@@ -162,6 +176,7 @@ class TabularConfig:
     expert_samples: int = 100
     occupancy_samples: int = 100
     horizon: int | None = None
+    geometric: bool = False
 
     @property
     def mdp(self) -> HardMDP:
@@ -175,10 +190,8 @@ def _optimistic_q(cfg: TabularConfig, counts: np.ndarray, c: np.ndarray, V: np.n
     PV = np.einsum("blsat,bt->blsa", P_hat, V)
     if cfg.optimism == "min":
         return c[:, :, None] + cfg.gamma * PV.min(axis=1)
-    if cfg.optimism == "mean-std":
-        Q = c[:, :, None] + cfg.gamma * (PV.mean(axis=1) - cfg.beta * PV.std(axis=1))
-        return np.clip(Q, 0.0, 1.0 / (1.0 - cfg.gamma))
-    raise ValueError(f"unknown optimism rule {cfg.optimism!r} (use 'min' or 'mean-std')")
+    Q = c[:, :, None] + cfg.gamma * (PV.mean(axis=1) - cfg.beta * PV.std(axis=1))  # mean-std
+    return np.clip(Q, 0.0, 1.0 / (1.0 - cfg.gamma))
 
 
 def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFrame:
@@ -192,7 +205,12 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
     env_steps_total counts every transition the learner sampled (critic trajectories and the
     occupancy samples for d_k); the expert's samples are data, not interaction, so excluded.
     """
+    if cfg.optimism not in ("min", "mean-std"):
+        raise ValueError(f"unknown optimism rule {cfg.optimism!r} (use 'min' or 'mean-std')")
+    if critics < 1 or not seeds:
+        raise ValueError("need at least one critic and one seed")
     mdp, B, L, A = cfg.mdp, len(seeds), int(critics), cfg.n_actions
+    horizon = cfg.horizon if cfg.horizon is not None else round(1.0 / (1.0 - cfg.gamma))
     rngs = [np.random.default_rng(s) for s in seeds]
     expert = value_iteration(mdp)
     d_E, _ = _occupancy(mdp, np.broadcast_to(expert, (B, 2, A)), rngs, cfg.expert_samples)
@@ -209,10 +227,10 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
         d_k, used = _occupancy(mdp, pi, rngs, cfg.occupancy_samples)
         c = np.clip(c - cfg.cost_lr * (d_E - d_k), 0.0, 1.0)
         # one fresh trajectory of pi_k per critic, into that critic's own counts
-        if cfg.horizon is None:
+        if cfg.geometric:
             lengths = [_geometric(g, mdp.gamma, L) for g in rngs]
         else:
-            lengths = [np.full(L, cfg.horizon) for _ in rngs]
+            lengths = [np.full(L, horizon) for _ in rngs]
         u = [g.random((2, t.sum())) for g, t in zip(rngs, lengths, strict=True)]
         u = np.concatenate(u, axis=1)
         lengths = np.concatenate(lengths)
@@ -257,7 +275,8 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
 
 def summarise_tabular(df: pd.DataFrame, threshold: float = 0.99) -> pd.DataFrame:
     """Per (optimism, critics): final value mean/std over seeds, seeds stuck below threshold x
-    expert at the last iteration, and the first k at which the seed-mean reaches it (or None)."""
+    expert at the last iteration, and the first k at which the seed-mean reaches it (or None).
+    final_std is the population std (ddof=0), which is what results.md's "+-" uses."""
     rows = []
     for (rule, L), g in df.groupby(["optimism", "critics"], sort=True):
         target = threshold * g["expert_return"].iloc[0]
@@ -270,4 +289,6 @@ def summarise_tabular(df: pd.DataFrame, threshold: float = 0.99) -> pd.DataFrame
             "stuck": int((final < target).sum()),
             "first_k": int(reached[0]) if len(reached) else None,
         })
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    out["first_k"] = pd.Series([r["first_k"] for r in rows], dtype=object)  # keep None, not NaN
+    return out
