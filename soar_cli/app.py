@@ -165,11 +165,6 @@ def run(
             out.print(f"--backend slurm: one job array of {len(jobs)} task(s), at most "
                       f"{min(len(jobs), parallel or 256)} at once, {slurm.time_min} min each")
         return
-    from soar_core.experts import expert_warnings
-
-    for e in env_list:
-        for w in expert_warnings(e, expert_dir):
-            err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
     try:
         res = run_sweep(jobs, backend, workers or len(os.sched_getaffinity(0)), force, expert_dir,
                         err, threads=threads, slurm=slurm,

@@ -34,6 +34,7 @@ from soar_cli.backends import (
 )
 from soar_core.config import RunConfig
 from soar_core.errors import UsageError
+from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
 from soar_core.results import CONFIG, atomic_write_text, read_curve, read_status, write_status
@@ -194,8 +195,14 @@ def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: 
         raise UsageError(f"backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     console = console or Console(stderr=True)
     slurm = slurm or SlurmOptions()
+    checked: set[tuple[str, int]] = set()
     for job in jobs:  # fail fast on missing/corrupt expert data, before anything starts
-        check_expert(job.cfg, expert_root)
+        key = (job.cfg.env, job.cfg.experts)
+        if key not in checked and check_expert(job.cfg, expert_root):
+            checked.add(key)
+    for env in sorted({env for env, _ in checked}):  # usable data whose scores look wrong
+        for w in expert_warnings(env, expert_root):
+            console.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
     if backend == "slurm":
         check_slurm()
     dirs = [j.run_dir for j in jobs]

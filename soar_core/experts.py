@@ -37,13 +37,14 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from soar_core.errors import SoarError
+from soar_core.rollout import Episodes
 
 ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated",
           "episode_lengths")
@@ -54,22 +55,14 @@ DEFAULT_ROOT = Path("expert_data")
 
 
 @dataclass
-class ExpertData:
-    observations: np.ndarray
-    actions: np.ndarray
-    next_observations: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    episode_lengths: np.ndarray
-    meta: dict[str, Any]
+class ExpertData(Episodes):
+    """Demonstrations: the flat episode layout of `Episodes` plus the dataset's metadata."""
+
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def episodes(self) -> int:
         return len(self.episode_lengths)
-
-    @property
-    def steps(self) -> int:
-        return int(self.episode_lengths.sum())
 
     def first(self, n: int) -> ExpertData:
         """The first n demonstrations (the paper uses 16, or 1 in the appendix)."""
@@ -81,10 +74,6 @@ class ExpertData:
                           self.next_observations[:end], self.rewards[:end],
                           self.terminated[:end], self.episode_lengths[:n].copy(),
                           dict(self.meta, episodes=n))
-
-    def episode_slices(self) -> list[slice]:
-        ends = np.cumsum(self.episode_lengths)
-        return [slice(int(e - n), int(e)) for n, e in zip(self.episode_lengths, ends, strict=True)]
 
     def episode_returns(self) -> np.ndarray:
         """Sum of the stored rewards per episode (NaN where a reward is unknown)."""

@@ -48,12 +48,14 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
                      method=method_cfg, device=device)
 
 
-def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> None:
-    """Fail before launching anything if the run's expert data is missing or unusable."""
-    a = parse_algo(cfg.algo)
-    if a.method.needs_expert:
-        info = env_info(cfg.env)
-        load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim).first(cfg.experts)
+def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> bool:
+    """Fail before launching anything if the run's expert data is missing or unusable.
+    Returns whether the run reads expert data at all."""
+    if not parse_algo(cfg.algo).method.needs_expert:
+        return False
+    info = env_info(cfg.env)
+    load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim).first(cfg.experts)
+    return True
 
 
 def is_done(run_dir: Path) -> bool:

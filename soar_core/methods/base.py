@@ -15,6 +15,7 @@ import torch
 
 from soar_core.buffer import Batch, ReplayBuffer
 from soar_core.experts import ExpertData
+from soar_core.rewards import LearnedReward, RewardConfig
 from soar_core.rollout import Episodes
 
 
@@ -90,3 +91,31 @@ class Method:
 
 def to_tensor(x: np.ndarray, device: torch.device) -> torch.Tensor:
     return torch.as_tensor(np.asarray(x, np.float32), device=device)
+
+
+def transitions(data: Episodes, device: torch.device) -> tuple[torch.Tensor, ...]:
+    """(s_t, a_t, s_{t+1}) of flat episodes (demonstrations or rollouts) as tensors."""
+    return tuple(to_tensor(x, device) for x in (data.observations, data.actions,
+                                                 data.next_observations))
+
+
+class RewardNetMethod(Method):
+    """What the methods that learn r_theta share (ML-IRL, RKL, OPT-AIL): the reward net and its
+    optimiser, the expert transitions, relabelling and checkpoint state. They differ only in
+    `update`, their cost step."""
+
+    Config = RewardConfig
+
+    def __init__(self, ctx: Context, cfg: RewardConfig):
+        super().__init__(ctx, cfg)
+        self.r = LearnedReward(ctx.obs_dim, ctx.act_dim, bool(self.state_only), cfg, ctx.device)
+        self.expert = transitions(ctx.expert, ctx.device)
+
+    def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        return self.r(obs, act, next_obs)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"reward": self.r.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.r.load_state_dict(state["reward"])

@@ -8,41 +8,22 @@ critic loss with OPT-AIL's optimism term, loss - lambda mean(Q), lambda = 1e-3
 
 from __future__ import annotations
 
-from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.rewards import LearnedReward, RewardConfig, ml_irl_update
+from soar_core.methods.base import RewardNetMethod, transitions
+from soar_core.rewards import ml_irl_update
 from soar_core.rollout import Episodes
 
 
-class OptAIL(Method):
+class OptAIL(RewardNetMethod):
     name = "opt-ail"
     description = "ML-IRL cost update + optimistic critic term -1e-3 mean(Q), reward r(s')"
     state_only = True
     soar_applies = False
     soar_refusal = "OPT-AIL has its own optimism (-lambda mean(Q)); the paper runs it with L = 1"
-    Config = RewardConfig
     sac_overrides = {"q_penalty": 1e-3}
 
-    def __init__(self, ctx: Context, cfg: RewardConfig):
-        super().__init__(ctx, cfg)
-        self.r = LearnedReward(ctx.obs_dim, ctx.act_dim, self.state_only, cfg, ctx.device)
-        e, dev = ctx.expert, ctx.device
-        self.expert = (to_tensor(e.observations, dev), to_tensor(e.actions, dev),
-                       to_tensor(e.next_observations, dev))
-
-    def reward(self, obs, act, next_obs):
-        return self.r(obs, act, next_obs)
-
     def update(self, agent: Episodes) -> dict[str, float]:
-        dev = self.ctx.device
-        ours = (to_tensor(agent.observations, dev), to_tensor(agent.actions, dev),
-                to_tensor(agent.next_observations, dev))
-        return ml_irl_update(self.r, ours, self.expert, self.cfg.reward_steps, self.ctx.horizon)
-
-    def state_dict(self):
-        return {"reward": self.r.state_dict()}
-
-    def load_state_dict(self, state):
-        self.r.load_state_dict(state["reward"])
+        return ml_irl_update(self.r, transitions(agent, self.ctx.device), self.expert,
+                             self.cfg.reward_steps, self.ctx.horizon)
 
 
 class OptAILSA(OptAIL):

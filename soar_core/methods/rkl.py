@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import torch
 
-from soar_core.methods.base import Context, Method, to_tensor
+from soar_core.methods.base import Context, RewardNetMethod, to_tensor
 from soar_core.networks import ResidualTanhDiscriminator
-from soar_core.rewards import LearnedReward, RewardConfig, train_discriminator
+from soar_core.rewards import RewardConfig, train_discriminator
 from soar_core.rollout import Episodes
 
 DISC_BLOCKS = {"Ant-v5": 5}  # residual blocks where `disc_blocks` is None (2 elsewhere)
@@ -56,7 +56,7 @@ def rkl_loss(logits: torch.Tensor, rewards: torch.Tensor, lengths: torch.Tensor,
     return ((t1 * t2).mean() - t1.mean() * t2.mean()) / horizon
 
 
-class RKL(Method):
+class RKL(RewardNetMethod):
     name = "rkl"
     description = "f-IRL reverse KL: state discriminator + covariance step of r(s')"
     state_only = True
@@ -67,18 +67,13 @@ class RKL(Method):
     def __init__(self, ctx: Context, cfg: RKLConfig):
         super().__init__(ctx, cfg)
         dev = ctx.device
-        self.r = LearnedReward(ctx.obs_dim, ctx.act_dim, True, cfg, dev)
         blocks = cfg.disc_blocks if cfg.disc_blocks is not None else DISC_BLOCKS.get(ctx.env_id, 2)
         self.disc = ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, blocks,
                                               cfg.disc_clip).to(dev)
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
                                          weight_decay=cfg.disc_weight_decay)
-        e = ctx.expert
-        self.expert_s = to_tensor(e.next_observations, dev)
-        self.expert_slices = e.episode_slices()
-
-    def reward(self, obs, act, next_obs):
-        return self.r(obs, act, next_obs)
+        self.expert_s = self.expert[2]  # s' of the demonstrations
+        self.expert_slices = ctx.expert.episode_slices()
 
     def update(self, agent: Episodes) -> dict[str, float]:
         cfg, ctx, dev = self.cfg, self.ctx, self.ctx.device
@@ -107,10 +102,10 @@ class RKL(Method):
                 "logit_expert": logits[n_a:].mean().item()}
 
     def state_dict(self):
-        return {"reward": self.r.state_dict(), "disc": self.disc.state_dict(),
+        return {**super().state_dict(), "disc": self.disc.state_dict(),
                 "disc_opt": self.disc_opt.state_dict()}
 
     def load_state_dict(self, state):
-        self.r.load_state_dict(state["reward"])
+        super().load_state_dict(state)
         self.disc.load_state_dict(state["disc"])
         self.disc_opt.load_state_dict(state["disc_opt"])
