@@ -219,6 +219,9 @@ def collect_experts(
     backend: Annotated[str, typer.Option(help="local | debug (both in this process)")] = "local",
     out_dir: Annotated[Path, typer.Option("--out", help="expert data folder")] = DEFAULT_ROOT,
     force: Annotated[bool, typer.Option(help="replace an existing dataset")] = False,
+    from_checkpoint: Annotated[bool, typer.Option(
+        help="stop early: demonstrations from the latest checkpoint of an unfinished training "
+             "(the metadata records the steps actually trained)")] = False,
     import_paths: Annotated[list[Path] | None, typer.Option(
         "--import", help="import instead of training: the paper's folder with states.pt and "
                          "actions.pt (or the two files), a Minari dataset, or a .npz")] = None,
@@ -299,7 +302,8 @@ def collect_experts(
             continue
         progress = RichProgress(err)
         try:
-            data = collect_expert(e, steps, episodes or 64, seed, out_dir, force, progress)
+            data = collect_expert(e, steps, episodes or 64, seed, out_dir, force, progress,
+                                  from_checkpoint=from_checkpoint)
         finally:
             progress.close()
         finish(e, data)

@@ -162,10 +162,13 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None) -
 def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, seed: int = 0,
                    root: Path = DEFAULT_ROOT, force: bool = False,
                    progress: Progress | None = None,
-                   loop: dict[str, Any] | None = None) -> ExpertData:
+                   loop: dict[str, Any] | None = None,
+                   from_checkpoint: bool = False) -> ExpertData:
     """Train SAC on env_id's reward, roll out `episodes` mean-action demonstrations, save them.
 
     Training checkpoints under `<root>/<env>/training/`, so an interrupted collection resumes.
+    `from_checkpoint` stops early instead: the demonstrations come from the latest checkpoint
+    of an unfinished training, and the metadata records the steps it had actually trained.
     """
     progress = progress or Progress()
     out = dataset_dir(env_id, root)
@@ -175,7 +178,13 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
     if episodes <= 0:
         raise SoarError(f"episodes must be positive, got {episodes}")
     cfg = expert_config(env_id, steps, seed, loop)
-    trainer = train_expert(cfg, out / TRAIN_DIR, progress)
+    if from_checkpoint:
+        _check_training_dir(out / TRAIN_DIR, cfg)
+        trainer = Trainer(cfg, out / TRAIN_DIR)
+        if not trainer.rows:
+            raise SoarError(f"no training checkpoint of this configuration in {out / TRAIN_DIR}")
+    else:
+        trainer = train_expert(cfg, out / TRAIN_DIR, progress)
     n = episodes
     trainer.envs += [make_env(env_id) for _ in range(max(0, n - len(trainer.envs)))]
     rng = np.random.default_rng(seed + 12345)
@@ -195,7 +204,8 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "random_episodes": RANDOM_EPISODES,
         "source": "soar collect-experts: SAC (one critic pair) on the true reward, mean-action "
                   "rollouts",
-        "train_steps": cfg.steps, "train_config_id": cfg.run_id(),
+        "train_steps": int(last.get("step", cfg.steps)), "train_steps_planned": cfg.steps,
+        "train_config_id": cfg.run_id(),
         "train_final_eval_return": last.get("det_return"),
         "horizon": cfg.loop.horizon, "seed": seed, "versions": versions(),
         "train_wall_time_s": last.get("wall_time_s"),
