@@ -32,11 +32,34 @@ def soar(args: list[str]) -> None:
         sys.exit(rc)
 
 
+def final_returns() -> None:
+    """The closing table: each method's last deterministic return, next to expert and random."""
+    import pandas as pd
+    from rich.console import Console
+    from rich.table import Table
+
+    from soar_core.experts import read_meta
+
+    df = pd.concat(pd.read_parquet(p) for p in sorted((OUT / "mujoco").glob("*/curve.parquet")))
+    last = df.sort_values("step").groupby(["algo", "seed"]).tail(1)
+    meta = read_meta(ENV) or {}
+    t = Table(title=f"{ENV}, {STEPS:,} steps: final deterministic return (expert "
+                    f"{meta.get('expert_return', float('nan')):.1f}, random "
+                    f"{meta.get('random_return', float('nan')):.1f})")
+    for col in ("method", "seeds", "mean", "per seed"):
+        t.add_column(col)
+    for algo, g in last.groupby("algo"):
+        t.add_row(algo, str(len(g)), f"{g['det_return'].mean():.1f}",
+                  ", ".join(f"{v:.1f}" for v in g["det_return"]))
+    Console().print(t)
+
+
 def main() -> None:
     if not (Path("expert_data") / ENV / "demos.npz").exists():
         soar(["collect-experts", "--envs", ENV, "--steps", "15000", "--episodes", "32"])
     for args in STEPS_OF:
         soar(args)
+    final_returns()
     print(f"\ndemo done: report at {OUT / 'report' / 'report.md'}")
 
 
