@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ENV, STEPS, OUT = "Pendulum-v1", 10_000, Path("results/demo")
+ENV, STEPS, OUT = "Pendulum-v1", 14_000, Path("results/demo")
 STEPS_OF = [
     ["run", "--algos", "ml-irl,ml-irl+soar", "--envs", ENV, "--seeds", "2", "--steps", str(STEPS),
      "--workers", "2", "--out", str(OUT / "mujoco")],
