@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -346,7 +347,8 @@ def list_(
 
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
                 "soar": m.soar_applies, "clip_presets": m.clip_presets,
-                "default_clip": m.default_clip} for n, m in METHODS.items()]
+                "default_clip": m.default_clip, "sac_overrides": m.sac_overrides,
+                "defaults": dataclasses.asdict(m.Config())} for n, m in METHODS.items()]
     envs = [{"id": i.env_id, "obs_dim": i.obs_dim, "act_dim": i.act_dim, "horizon": i.horizon,
              "default_steps": i.default_steps, "cheap": i.cheap, "preset": env_preset(i.env_id)}
             for i in ENVIRONMENTS.values()]

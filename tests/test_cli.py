@@ -66,6 +66,10 @@ def test_list_json():
     assert "ml-irl+soar" in d["algorithms"] and "Hopper-v5" in d["environments"]
     pend = [e for e in d["experts"] if e["env"] == "Pendulum-v1"]
     assert pend and {"env", "episodes", "expert_return", "random_return", "path"} <= set(pend[0])
+    methods = {m["name"]: m for m in d["methods"]}
+    assert methods["ml-irl"]["defaults"]["reward_lr"] == 1e-4 and methods["ml-irl"]["state_only"]
+    assert methods["ml-irl-sa"]["state_only"] is False and methods["bc"]["soar"] is False
+    assert methods["opt-ail"]["sac_overrides"] == {"q_penalty": 1e-3}
 
 
 @pytest.mark.parametrize("args,code,needle", [
