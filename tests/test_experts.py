@@ -360,3 +360,21 @@ def test_collect_resumes_from_checkpoint(tmp_path, fast_random):
     assert not (tmp_path / PENDULUM / "training" / "checkpoint.pt").exists()
     assert collect.expert_steps(HOPPER) == 1_000_000
     assert collect.expert_steps("Walker2d-v5") == 3_000_000
+
+
+def test_collect_from_checkpoint_stops_early_and_says_so(tmp_path, fast_random):
+    loop = {"checkpoint_every": 1, "iteration_steps": 300, "start_steps": 200, "update_after": 200}
+
+    class StopAtFirst(collect.Progress):
+        def iteration(self, row):
+            raise KeyboardInterrupt
+
+    with pytest.raises(SoarError, match="no training checkpoint"):
+        collect.collect_expert(PENDULUM, 900, 1, root=tmp_path, loop=loop, from_checkpoint=True)
+    with pytest.raises(KeyboardInterrupt):
+        collect.collect_expert(PENDULUM, 900, 1, root=tmp_path, progress=StopAtFirst(), loop=loop)
+    data = collect.collect_expert(PENDULUM, 900, 2, root=tmp_path, loop=loop, from_checkpoint=True)
+    assert data.meta["train_steps"] == 300 and data.meta["train_steps_planned"] == 900
+    assert data.episodes == 2
+    # the unfinished training is left as it was, so it can still be resumed
+    assert (tmp_path / PENDULUM / "training" / "checkpoint.pt").is_file()
