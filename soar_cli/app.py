@@ -151,7 +151,7 @@ def run(
                        positive(parse_list(experts, int, "experts"), "experts"),
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
-                       out_dir, device)
+                       out_dir, device, expert_dir)
     if dry_run:
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
         for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "run"):

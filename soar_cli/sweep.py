@@ -53,7 +53,7 @@ class Job:
 
 def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int | None,
                 experts: list[int], critics: list[int] | None, clips: list[float] | None,
-                out: Path, device: str = "auto") -> list[Job]:
+                out: Path, device: str = "auto", expert_root: Path = Path("expert_data")) -> list[Job]:
     """Every grid point once; the L and sigma axes multiply +soar methods only."""
     jobs: dict[str, Job] = {}
     for algo in algos:
@@ -63,7 +63,8 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
                 for n_exp in experts:
                     for L in (critics or [None]) if soar else [None]:
                         for clip in (clips or [None]) if soar else [None]:
-                            cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device)
+                            cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device,
+                                          expert_root)
                             jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname()))
     return list(jobs.values())
 

@@ -40,6 +40,7 @@ class RunConfig:
     seed: int
     steps: int  # policy-phase env steps of the run
     experts: int = 16  # number of demonstrations used
+    expert_data: str = ""  # fingerprint of the demonstrations file: new data, new run id
     sac: SACConfig = field(default_factory=SACConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     method: dict[str, Any] = field(default_factory=dict)  # the method's own hyperparameters
@@ -62,6 +63,8 @@ class RunConfig:
     def run_id(self) -> str:
         d = self.to_dict()
         d.pop("device")
+        if not d["expert_data"]:  # runs that read no demonstrations keep the ids they had
+            d.pop("expert_data")
         d["schema"] = SCHEMA_VERSION
         blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]

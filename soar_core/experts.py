@@ -33,6 +33,8 @@ ref_max_score set), for use with other offline-RL and imitation tools.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import math
 import os
@@ -79,6 +81,22 @@ class ExpertData(Episodes):
         """Sum of the stored rewards per episode (NaN where a reward is unknown)."""
         starts = np.cumsum(self.episode_lengths) - self.episode_lengths
         return np.add.reduceat(self.rewards.astype(np.float64), starts)
+
+
+@functools.lru_cache(maxsize=64)
+def _file_digest(path: str, mtime_ns: int, size: int) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()[:12]
+
+
+def fingerprint(env_id: str, root: Path = DEFAULT_ROOT) -> str:
+    """A short hash of env_id's demos.npz ("" if absent): part of a run's id, so re-collected
+    or re-imported demonstrations never count as the data a finished run was trained on."""
+    p = dataset_dir(env_id, root) / "demos.npz"
+    if not p.exists():
+        return ""
+    st = p.stat()
+    return _file_digest(str(p.resolve()), st.st_mtime_ns, st.st_size)
 
 
 def dataset_dir(env_id: str, root: Path = DEFAULT_ROOT) -> Path:

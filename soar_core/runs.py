@@ -12,7 +12,7 @@ from typing import Any
 from soar_core.config import LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError
-from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.experts import DEFAULT_ROOT, fingerprint, load_expert
 from soar_core.loop import Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
 from soar_core.results import CONFIG, LOG, atomic_write_text, read_status, write_status
@@ -21,7 +21,7 @@ from soar_core.sac import SACConfig
 
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
             critics: int | None = None, clip: float | None = None,
-            device: str = "auto") -> RunConfig:
+            device: str = "auto", expert_root: Path = DEFAULT_ROOT) -> RunConfig:
     """Presets of the env and the method, then the explicit grid values on top.
 
     Without `critics`/`clip`, a +soar method uses L = 4 and its per-env sigma; a base method is
@@ -44,8 +44,9 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
     if sac.clip < 0:
         raise UsageError(f"--clip must be >= 0, got {sac.clip}")
     return RunConfig(env=env, algo=a.name, base_algo=a.method.name, soar=a.soar, seed=seed,
-                     steps=steps or info.default_steps, experts=experts, sac=sac, loop=loop,
-                     method=method_cfg, device=device)
+                     steps=steps or info.default_steps, experts=experts,
+                     expert_data=fingerprint(env, expert_root) if a.method.needs_expert else "",
+                     sac=sac, loop=loop, method=method_cfg, device=device)
 
 
 def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> bool:

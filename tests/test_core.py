@@ -270,3 +270,21 @@ def test_expert_data_round_trip(tmp_path):
     assert back.meta["episodes"] == 3 and back.meta["obs_dim"] == OBS
     first = back.first(2)
     assert first.episodes == 2 and len(first.observations) == 20
+
+
+def test_run_id_follows_the_expert_data(tmp_path):
+    import shutil
+
+    from soar_core.runs import resolve
+
+    shutil.copytree("expert_data/Pendulum-v1", tmp_path / "Pendulum-v1")
+    here = resolve("ml-irl", "Pendulum-v1", 0, 1000)
+    copy = resolve("ml-irl", "Pendulum-v1", 0, 1000, expert_root=tmp_path)
+    assert here.expert_data and here.run_id() == copy.run_id()  # same bytes, same run
+    data = load_expert("Pendulum-v1", tmp_path)
+    data.meta["note"] = "re-collected"
+    from soar_core.experts import save_expert
+
+    save_expert(data.first(data.episodes - 1), "Pendulum-v1", tmp_path)
+    assert resolve("ml-irl", "Pendulum-v1", 0, 1000, expert_root=tmp_path).run_id() != here.run_id()
+    assert resolve("sac", "Pendulum-v1", 0, 1000).expert_data == ""  # RL reads no demonstrations
