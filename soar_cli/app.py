@@ -82,6 +82,10 @@ def run(
     experts: Annotated[str, typer.Option(help="expert demonstrations (list = grid axis)")] = "16",
     critics: Annotated[str | None, typer.Option(help="L for +soar (list = grid axis)")] = None,
     clip: Annotated[str | None, typer.Option(help="sigma for +soar (list = grid axis)")] = None,
+    critic_reward: Annotated[str, typer.Option(
+        help="what the critics train on: learned (r_theta, the method) | env (the stored env "
+             "reward, as the paper's public code does); list = grid axis. SQIL, GAIL and BC: "
+             "learned only")] = "learned",
     backend: Annotated[str, typer.Option(
         help="local (processes on this machine) | slurm (one job array) | debug (in-process)")
     ] = "local",
@@ -112,11 +116,14 @@ def run(
     epsilon: Annotated[float, typer.Option(help="tabular: action 0's extra stay probability")] = 0.01,
     gamma: Annotated[float, typer.Option(help="tabular: discount")] = 0.99,
     iterations: Annotated[int, typer.Option(help="tabular: iterations K")] = 100,
+    trajectory: Annotated[str, typer.Option(
+        help="tabular: critic trajectory length, geometric (stop w.p. 1-gamma, the public "
+             "notebook's) | fixed (1/(1-gamma) steps)")] = "geometric",
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""
     if "tabular-hard" in (envs or "").split(","):
         return _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta,
-                            n_actions, epsilon, gamma, iterations)
+                            n_actions, epsilon, gamma, iterations, trajectory)
     from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, parse_sbatch
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
 
@@ -151,15 +158,16 @@ def run(
                        positive(parse_list(experts, int, "experts"), "experts"),
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
-                       out_dir, device, expert_dir)
+                       out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"))
     if dry_run:
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
-        for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "run"):
+        for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
+                    "run"):
             t.add_column(col)
         for j in jobs:
             c = j.cfg
             t.add_row(c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
-                      f"{c.sac.clip:g}", str(c.experts), c.dirname())
+                      f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", c.dirname())
         out.print(t)
         out.print(f"{len(jobs)} jobs")
         if backend == "slurm":
@@ -185,14 +193,16 @@ def run(
 
 
 def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta, n_actions,
-                 epsilon, gamma, iterations) -> None:
+                 epsilon, gamma, iterations, trajectory) -> None:
     from soar_cli.tabular_cmd import run_tabular_sweep
-    from soar_core.tabular import TabularConfig
+    from soar_core.tabular import TRAJECTORIES, TabularConfig
 
     if envs.split(",") != ["tabular-hard"]:
         raise UsageError("run tabular-hard in its own command (its algorithms differ)")
     if optimism not in ("mean-std", "min"):
         raise UsageError(f"--optimism must be mean-std or min, got '{optimism}'")
+    if trajectory not in TRAJECTORIES:
+        raise UsageError(f"--trajectory must be {' or '.join(TRAJECTORIES)}, got '{trajectory}'")
     if n_actions < 2 or iterations <= 0 or not 0 < gamma < 1 or beta < 0:
         raise UsageError("tabular: need --n-actions >= 2, --iterations > 0, 0 < --gamma < 1, "
                          "--beta >= 0")
@@ -200,7 +210,7 @@ def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism,
     if not 0 <= stay + epsilon <= 1:
         raise UsageError(f"--epsilon {epsilon} makes a stay probability outside [0, 1]")
     cfg = TabularConfig(n_actions=n_actions, epsilon=epsilon, gamma=gamma, iterations=iterations,
-                        beta=beta, optimism=optimism)
+                        beta=beta, optimism=optimism, trajectory=trajectory)
     run_tabular_sweep(parse_list(algos, str, "algos"),
                       positive(parse_list(critics, int, "critics"), "critics"),
                       parse_seeds(seeds), cfg, out_dir, force, dry_run, out)
@@ -348,6 +358,8 @@ def list_(
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
                 "soar": m.soar_applies, "clip_presets": m.clip_presets,
                 "default_clip": m.default_clip, "sac_overrides": m.sac_overrides,
+                "critic_rewards": ["learned", "env"] if m.env_critics_apply else ["learned"],
+                "critic_reward_note": "" if m.env_critics_apply else m.env_critics_refusal,
                 "defaults": dataclasses.asdict(m.Config())} for n, m in METHODS.items()]
     envs = [{"id": i.env_id, "obs_dim": i.obs_dim, "act_dim": i.act_dim, "horizon": i.horizon,
              "default_steps": i.default_steps, "cheap": i.cheap, "preset": env_preset(i.env_id)}
@@ -360,14 +372,18 @@ def list_(
                           "environment_info": envs, "experts": experts}, default=str))
         return
     t = Table(title="algorithms")
-    for col in ("name", "reward", "+soar", "sigma presets", "what"):
+    for col in ("name", "reward", "+soar", "sigma presets", "critics on", "what"):
         t.add_column(col)
     for m in methods:
         kind = {True: "state-only", False: "state-action", None: "-"}[m["state_only"]]
         presets = ", ".join(f"{k.split('-')[0]} {v:g}" for k, v in m["clip_presets"].items())
         t.add_row(m["name"], kind, "yes" if m["soar"] else "no",
-                  presets or f"{m['default_clip']:g}", m["description"])
+                  presets or f"{m['default_clip']:g}", "|".join(m["critic_rewards"]),
+                  m["description"])
     out.print(t)
+    out.print("--critic-reward env trains the critics on the stored env reward, as the paper's "
+              "public code does (default: learned). SQIL, GAIL and BC are unaffected: "
+              "learned only. BC: the public script's budget, 10,000 epochs of batches of 1000.")
     t = Table(title="environments")
     for col in ("id", "obs", "act", "T", "default steps", "expert data"):
         t.add_column(col)

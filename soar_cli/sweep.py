@@ -11,6 +11,7 @@ a sweep running elsewhere.
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import time
@@ -53,19 +54,23 @@ class Job:
 
 def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int | None,
                 experts: list[int], critics: list[int] | None, clips: list[float] | None,
-                out: Path, device: str = "auto", expert_root: Path = Path("expert_data")) -> list[Job]:
-    """Every grid point once; the L and sigma axes multiply +soar methods only."""
+                out: Path, device: str = "auto", expert_root: Path = Path("expert_data"),
+                critic_rewards: list[str] | None = None) -> list[Job]:
+    """Every grid point once; the L and sigma axes multiply +soar methods only, the
+    critic-reward axis the methods it applies to (others run `learned` only; asking only for
+    `env` on such a method is an error)."""
     jobs: dict[str, Job] = {}
+    critic_rewards = critic_rewards or ["learned"]
     for algo in algos:
-        soar = parse_algo(algo).soar
-        for env in envs:
-            for seed in seeds:
-                for n_exp in experts:
-                    for L in (critics or [None]) if soar else [None]:
-                        for clip in (clips or [None]) if soar else [None]:
-                            cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device,
-                                          expert_root)
-                            jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname()))
+        a = parse_algo(algo)
+        rewards = critic_rewards if a.method.env_critics_apply or critic_rewards == ["env"] \
+            else ["learned"]
+        for env, seed, n_exp, reward in itertools.product(envs, seeds, experts, rewards):
+            for L in (critics or [None]) if a.soar else [None]:
+                for clip in (clips or [None]) if a.soar else [None]:
+                    cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device, expert_root,
+                                  reward)
+                    jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname()))
     return list(jobs.values())
 
 

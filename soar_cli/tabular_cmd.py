@@ -48,10 +48,12 @@ def run_tabular_sweep(algos: list[str], critics: list[int] | None, seeds: list[i
         config = {"env": ENV_ID, "algo": "tabular" if L == 1 else "tabular+soar", "critics": L,
                   "seeds": seeds, "tabular": dataclasses.asdict(cfg), "schema": SCHEMA_VERSION}
         run_id = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:12]
-        planned.append((config, out / f"{ENV_ID}__{config['algo']}__L{L}__{cfg.optimism}__{run_id}"))
+        name = f"{ENV_ID}__{config['algo']}__L{L}__{cfg.optimism}__{cfg.trajectory}__{run_id}"
+        planned.append((config, out / name))
     if dry_run:
         for config, d in planned:
-            console.print(f"{d.name}: L={config['critics']}, {len(seeds)} seeds, K={cfg.iterations}")
+            console.print(f"{d.name}: L={config['critics']}, {len(seeds)} seeds, K={cfg.iterations}, "
+                          f"{cfg.trajectory} trajectories")
         console.print(f"{len(planned)} jobs")
         return
     frames = []
@@ -73,10 +75,11 @@ def run_tabular_sweep(algos: list[str], critics: list[int] | None, seeds: list[i
 
         summary = summarise_tabular(pd.concat(done))
         t = Table(title=f"{ENV_ID}: final value (expert {done[0]['expert_return'].iloc[0]:.2f})")
-        for col in ("optimism", "L", "seeds", "final value", "stuck < 99%", "first k >= 99%"):
+        for col in ("trajectory", "optimism", "L", "seeds", "final value", "stuck < 99%",
+                    "first k >= 99%"):
             t.add_column(col)
         for r in summary.itertuples():
             first = "never" if r.first_k is None or r.first_k != r.first_k else str(int(r.first_k))
-            t.add_row(r.optimism, str(r.critics), str(r.seeds),
+            t.add_row(r.trajectory, r.optimism, str(r.critics), str(r.seeds),
                       f"{r.final_mean:.2f} +- {r.final_std:.2f}", str(r.stuck), first)
         console.print(t)

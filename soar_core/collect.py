@@ -36,7 +36,8 @@ from soar_core.results import atomic_torch_save, atomic_write_text
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
-RANDOM_EPISODES = 100
+RANDOM_EPISODES = 100  # episodes of the uniform-random policy behind `random_return`
+EXPERT_RANDOM_EPISODES = 10  # uniform-random episodes (x T steps) before SAC updates start
 # SAC training steps of an expert (the paper's); other envs train for their default budget.
 EXPERT_STEPS: dict[str, int] = {
     "Hopper-v5": 1_000_000,
@@ -98,6 +99,8 @@ def expert_config(env_id: str, steps: int | None = None, seed: int = 0,
     """The SAC configuration an expert trains with (`loop` overrides are for tests)."""
     cfg = resolve("sac", env_id, seed, steps or expert_steps(env_id))
     cfg.loop.eval_episodes = 5  # a progress signal only; the saved returns come from `episodes`
+    # the spec's 10 random episodes (10 x T uniform steps) before any update
+    cfg.loop.start_steps = cfg.loop.update_after = EXPERT_RANDOM_EPISODES * cfg.loop.horizon
     for k, v in (loop or {}).items():
         setattr(cfg.loop, k, v)
     return cfg
@@ -205,6 +208,7 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "source": "soar collect-experts: SAC (one critic pair) on the true reward, mean-action "
                   "rollouts",
         "train_steps": int(last.get("step", cfg.steps)), "train_steps_planned": cfg.steps,
+        "train_random_steps": cfg.loop.start_steps, "train_updates_after": cfg.loop.update_after,
         "train_config_id": cfg.run_id(),
         "train_final_eval_return": last.get("det_return"),
         "horizon": cfg.loop.horizon, "seed": seed, "versions": versions(),

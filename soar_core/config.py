@@ -15,7 +15,11 @@ from typing import Any
 
 from soar_core.sac import SACConfig
 
-SCHEMA_VERSION = 1  # bump when the meaning of a results column or of a config field changes
+# Bump when the meaning of a results column or of a config field changes. 2: the learners match
+# the paper's code (CSIL's unsquashed prior, SAC's entropy in [-1, 1], the reward-net layout,
+# OPT-AIL's per-critic penalty, SQIL's mixed actor batch, BC's budget) and `critic_reward`.
+SCHEMA_VERSION = 2
+CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
 
 
 @dataclass
@@ -41,6 +45,7 @@ class RunConfig:
     steps: int  # policy-phase env steps of the run
     experts: int = 16  # number of demonstrations used
     expert_data: str = ""  # fingerprint of the demonstrations file: new data, new run id
+    critic_reward: str = "learned"  # "env": the public code's critics, on the stored env reward
     sac: SACConfig = field(default_factory=SACConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     method: dict[str, Any] = field(default_factory=dict)  # the method's own hyperparameters

@@ -62,7 +62,7 @@ class Trainer:
         if algo.method.needs_expert:
             expert = load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim).first(cfg.experts)
         ctx = Context(cfg.env, info.obs_dim, info.act_dim, self.low, self.high, cfg.loop.horizon,
-                      self.device, self.rng, expert)
+                      self.device, self.rng, expert, cfg.critic_reward)
         self.method: Method = algo.method(ctx, algo.method.Config(**cfg.method))
         self.sac = SAC(info.obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device) \
             if algo.method.uses_sac else None
@@ -94,7 +94,7 @@ class Trainer:
             if self.buffer.size >= cfg.loop.update_after:
                 idx = self.buffer.sample_index(self.rng, L + 1, B)  # L critic batches + 1 actor batch
                 batch = self.method.critic_batch(self.buffer, idx[:L])
-                actor_obs = torch.from_numpy(self.buffer.obs[idx[L]]).to(self.device)
+                actor_obs = self.method.actor_obs(self.buffer, idx[L])
                 for k, v in self.sac.update(batch, actor_obs).items():
                     sums[k] = sums[k] + v if k in sums else v
                 n_updates += 1
@@ -140,7 +140,8 @@ class Trainer:
         return {
             "env": cfg.env, "algo": cfg.algo, "base_algo": cfg.base_algo, "soar": cfg.soar,
             "critics": cfg.sac.critics, "clip": float(cfg.sac.clip), "seed": cfg.seed,
-            "experts": cfg.experts, "run_id": cfg.run_id(), "iteration": it + 1,
+            "experts": cfg.experts, "critic_reward": cfg.critic_reward, "run_id": cfg.run_id(),
+            "iteration": it + 1,
             "step": min((it + 1) * cfg.loop.iteration_steps, cfg.steps),
             "env_steps_total": self.env_steps_total,
             "det_return": float(det.returns.mean()), "det_return_std": float(det.returns.std()),

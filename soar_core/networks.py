@@ -72,7 +72,13 @@ class TanhGaussianActor(nn.Module):
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Reparameterised sample and its log-probability (tanh and scale corrections included)."""
+        """Reparameterised sample and the log-density of its squashed value in [-1, 1]^d.
+
+        The entropy term of SAC uses this density, as the public code and every common SAC do:
+        the action box's scale does not enter it. With it, an env with narrow bounds (Humanoid,
+        +-0.4) would get a constant living penalty in every soft target (algorithms.md s. 2).
+        Exact densities on the box are `SquashedGaussianPolicy.log_prob`'s job (CSIL, BC).
+        """
         mean, log_std = self._dist(obs)
         std = log_std.exp()
         u = mean + std * torch.randn_like(mean)
@@ -80,7 +86,6 @@ class TanhGaussianActor(nn.Module):
         logp = (-0.5 * ((u - mean) / std) ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
         # log |d tanh(u)/du| = log(1 - tanh^2 u), computed stably
         logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
-        logp = logp - torch.log(self.scale).sum()
         return torch.tanh(u) * self.scale + self.bias, logp
 
     def act(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
@@ -90,12 +95,23 @@ class TanhGaussianActor(nn.Module):
         return self.sample(obs)[0]
 
 
+def reward_mlp(in_dim: int, hidden: Sequence[int]) -> nn.Sequential:
+    """The public code's MLPReward layout: Linear(in, h1) with no activation after it, then one
+    Linear(h_i, h_i+1) + ReLU per further hidden size, then Linear(h_last, 1). For 64-64 that is
+    one nonlinearity, not two (algorithms.md section 3)."""
+    layers: list[nn.Module] = [nn.Linear(in_dim, hidden[0])]
+    for h_in, h_out in zip(hidden[:-1], hidden[1:], strict=True):
+        layers += [nn.Linear(h_in, h_out), nn.ReLU()]
+    layers.append(nn.Linear(hidden[-1], 1))
+    return nn.Sequential(*layers)
+
+
 class RewardNet(nn.Module):
-    """r_theta: an MLP whose output is clamped to +-clip (the paper's reward nets use 10)."""
+    """r_theta (ML-IRL, RKL, OPT-AIL): `reward_mlp`, output clamped to +-clip (10 in the paper)."""
 
     def __init__(self, in_dim: int, hidden: Sequence[int], clip: float = 10.0):
         super().__init__()
-        self.net = mlp(in_dim, hidden, 1)
+        self.net = reward_mlp(in_dim, hidden)
         self.clip = clip
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -149,3 +165,24 @@ class SquashedGaussianPolicy(TanhGaussianActor):
         logp = (-0.5 * ((u - mean) / log_std.exp()) ** 2 - log_std - 0.5 * math.log(2 * math.pi))
         logp = logp - torch.log1p(-y * y)  # log |d tanh(u)/du| = log(1 - y^2)
         return logp.sum(-1) - torch.log(self.scale).sum()
+
+
+class GaussianPolicy(nn.Module):
+    """A plain, unsquashed Gaussian q(a|s) on the raw action (MLP with ReLU after every hidden
+    layer, a head for mean and log-std, log-std clamped to [-20, 2]): the public code's CSIL
+    prior. Its density lives on R^d, not on the box, so log q of an action far from the mean
+    is a quadratic penalty of moderate size rather than an atanh blow-up near the boundary."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.net = mlp(obs_dim, hidden, 2 * act_dim)
+
+    def _dist(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+
+    def log_prob(self, obs: torch.Tensor, act: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
+        """log N(act; mean(s), std(s)) summed over action dims (`eps` unused: no boundary)."""
+        mean, log_std = self._dist(obs)
+        z = (act - mean) / log_std.exp()
+        return (-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)

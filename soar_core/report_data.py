@@ -34,9 +34,11 @@ KNOWN_BASES = (
 )  # fmt: skip
 # Columns that tell runs of one algo apart (grid axes of a sweep) and their short labels.
 # Numeric ones are coerced to numbers; "experts" is the number of expert trajectories.
-CONFIG_AXES = (("critics", "L"), ("clip", "σ"), ("optimism", "opt"), ("experts", "experts"))
+CONFIG_AXES = (("critics", "L"), ("clip", "σ"), ("optimism", "opt"), ("trajectory", "traj"),
+               ("experts", "experts"), ("critic_reward", "critic reward"))
 NUMERIC_AXES = ("critics", "clip", "experts")
-PAIR_AXES = ("optimism", "experts")  # axes an X+soar / X pair must agree on
+PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward")  # an X+soar / X pair agrees on these
+ENV_REWARD_TAG = " [env-reward critics]"  # the paper-code mode, named in every label that has it
 
 
 # ----------------------------------------------------------------------------- atomic io
@@ -378,6 +380,8 @@ def _method_labels(df: pd.DataFrame) -> pd.Series:
     for algo, g in df.groupby("algo", sort=False):
         parts: list[tuple[str, str]] = []
         for col, sym in CONFIG_AXES:
+            if col == "critic_reward":
+                continue  # tagged below, whether or not it is swept
             if col in g.columns and g.groupby("env")[col].nunique(dropna=False).max() > 1:
                 parts.append((col, sym))
         if not parts:
@@ -390,6 +394,9 @@ def _method_labels(df: pd.DataFrame) -> pd.Series:
         for piece in pieces[1:]:
             suffix = suffix + ", " + piece
         labels.loc[g.index] = algo + " (" + suffix + ")"
+    if "critic_reward" in df.columns:
+        env_critics = df["critic_reward"].astype(str) == "env"
+        labels.loc[env_critics] = labels.loc[env_critics] + ENV_REWARD_TAG
     return labels
 
 

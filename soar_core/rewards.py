@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from soar_core.networks import RewardNet, SquashedGaussianPolicy
+from soar_core.networks import RewardNet
 
 
 @dataclass
@@ -95,14 +95,15 @@ def train_discriminator(net: torch.nn.Module, opt: torch.optim.Optimizer, expert
                 "disc_acc_agent": (la < 0).float().mean().item()}
 
 
-def behaviour_clone(policy: SquashedGaussianPolicy, opt: torch.optim.Optimizer, obs: torch.Tensor,
+def behaviour_clone(policy: torch.nn.Module, opt: torch.optim.Optimizer, obs: torch.Tensor,
                     act: torch.Tensor, steps: int, batch: int, rng: np.random.Generator,
-                    eps: float = 1e-4) -> dict[str, float]:
+                    eps: float = 1e-4, drop_last: bool = False) -> dict[str, float]:
     """`steps` Adam steps of the negative log-likelihood -log q(a|s) on expert pairs, in shuffled
-    epochs of minibatches of `batch` (the last one of an epoch may be smaller). Shared by CSIL's
-    prior q(a|s) and BC. Returns the mean NLL over the last epoch's worth of steps."""
+    epochs of minibatches of `batch` (the last one of an epoch smaller, or dropped with
+    `drop_last` when there is a full batch). `policy` has `log_prob(obs, act, eps)`. Shared by
+    CSIL's prior q(a|s) and BC. Returns the mean NLL over the last epoch's worth of steps."""
     n = len(obs)
-    per_epoch = -(-n // batch)
+    per_epoch = max(1, n // batch) if drop_last else -(-n // batch)
     losses: list[torch.Tensor] = []
     order = np.empty(0, np.int64)
     for k in range(steps):

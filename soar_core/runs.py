@@ -9,7 +9,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from soar_core.config import LoopConfig, RunConfig, env_preset
+from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError
 from soar_core.experts import DEFAULT_ROOT, fingerprint, load_expert
@@ -21,13 +21,23 @@ from soar_core.sac import SACConfig
 
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
             critics: int | None = None, clip: float | None = None,
-            device: str = "auto", expert_root: Path = DEFAULT_ROOT) -> RunConfig:
+            device: str = "auto", expert_root: Path = DEFAULT_ROOT,
+            critic_reward: str = "learned") -> RunConfig:
     """Presets of the env and the method, then the explicit grid values on top.
 
     Without `critics`/`clip`, a +soar method uses L = 4 and its per-env sigma; a base method is
-    always L = 1 (the grid axes only multiply +soar methods).
+    always L = 1 (the grid axes only multiply +soar methods). `critic_reward="env"` is the
+    paper-code mode (critics on the stored env reward) where the method has one.
     """
     a = parse_algo(algo)
+    if critic_reward not in CRITIC_REWARDS:
+        raise UsageError(f"--critic-reward must be one of {', '.join(CRITIC_REWARDS)}, "
+                         f"got '{critic_reward}'")
+    if critic_reward == "env" and not a.method.env_critics_apply:
+        raise UsageError(f"--critic-reward env does not apply to {a.name}: "
+                         f"{a.method.env_critics_refusal}")
+    if not a.method.imitation:  # RL on the true reward (expert training)
+        critic_reward = "env"
     info = env_info(env)
     preset = env_preset(env)
     loop = LoopConfig(**{"horizon": info.horizon, **preset.get("loop", {})})
@@ -46,6 +56,7 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
     return RunConfig(env=env, algo=a.name, base_algo=a.method.name, soar=a.soar, seed=seed,
                      steps=steps or info.default_steps, experts=experts,
                      expert_data=fingerprint(env, expert_root) if a.method.needs_expert else "",
+                     critic_reward=critic_reward,
                      sac=sac, loop=loop, method=method_cfg, device=device)
 
 

@@ -76,8 +76,8 @@ class SAC:
             y = batch.rew + cfg.gamma * (1.0 - batch.done) * (q_next - cfg.alpha * next_logp)
         q = self.q_pairs(batch.obs, batch.act)  # [L, 2, B]
         loss = (q - y.unsqueeze(1)).pow(2).mean(-1).sum()
-        if cfg.q_penalty:
-            loss = loss - cfg.q_penalty * q.mean()
+        if cfg.q_penalty:  # OPT-AIL: -lambda mean(Q_i) per critic: -lambda (mean Q1 + mean Q2) a pair
+            loss = loss - cfg.q_penalty * q.mean(-1).sum()
         return loss, q
 
     def actor_loss(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

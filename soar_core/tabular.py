@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 ENV_ID = "tabular-hard"
+TRAJECTORIES = ("geometric", "fixed")  # how long each critic's fresh trajectory is
 
 
 @dataclass(frozen=True)
@@ -158,12 +159,11 @@ def _occupancy(
 
 @dataclass(frozen=True)
 class TabularConfig:
-    """Defaults are the paper's. The spec leaves the critics' trajectory length open: we use
-    the effective horizon round(1/(1-gamma)) = 100 (horizon=None), or a given fixed length, or
-    with geometric=True a geometric length like the occupancy sampler. Only the fixed horizon
-    reproduces results.md's "a few critics fix it": over 500 seeds, mean-std got stuck on
-    7 (L=1) vs 0 (L=3) with it, and on 17 vs 11 with geometric lengths, whose many very short
-    trajectories leave actions unvisited (uniform kernel, i.e. pessimistic) in some critic."""
+    """Defaults are the paper's. `trajectory` is how long each critic's fresh trajectory is:
+    "geometric" (the default, the public notebook's sample_trajectory: after every step it stops
+    with probability 1 - gamma, so lengths are 1, 2, ... with mean 1/(1-gamma) = 100) or "fixed"
+    (`horizon` steps, default round(1/(1-gamma)) = 100). README "The tabular experiment" reports
+    what holds of the paper's claim under each."""
 
     n_actions: int = 20
     epsilon: float = 0.01
@@ -175,8 +175,8 @@ class TabularConfig:
     policy_lr: float = 4.0
     expert_samples: int = 100
     occupancy_samples: int = 100
-    horizon: int | None = None
-    geometric: bool = False
+    trajectory: str = "geometric"  # or "fixed"
+    horizon: int | None = None  # fixed trajectories: their length (None: 1/(1-gamma))
 
     @property
     def mdp(self) -> HardMDP:
@@ -207,6 +207,8 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
     """
     if cfg.optimism not in ("min", "mean-std"):
         raise ValueError(f"unknown optimism rule {cfg.optimism!r} (use 'min' or 'mean-std')")
+    if cfg.trajectory not in TRAJECTORIES:
+        raise ValueError(f"unknown trajectory mode {cfg.trajectory!r} (use 'geometric' or 'fixed')")
     if critics < 1 or not seeds:
         raise ValueError("need at least one critic and one seed")
     mdp, B, L, A = cfg.mdp, len(seeds), int(critics), cfg.n_actions
@@ -227,8 +229,8 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
         d_k, used = _occupancy(mdp, pi, rngs, cfg.occupancy_samples)
         c = np.clip(c - cfg.cost_lr * (d_E - d_k), 0.0, 1.0)
         # one fresh trajectory of pi_k per critic, into that critic's own counts
-        if cfg.geometric:
-            lengths = [_geometric(g, mdp.gamma, L) for g in rngs]
+        if cfg.trajectory == "geometric":  # stop after each step w.p. 1 - gamma: length >= 1
+            lengths = [_geometric(g, mdp.gamma, L) + 1 for g in rngs]
         else:
             lengths = [np.full(L, horizon) for _ in rngs]
         u = [g.random((2, t.sum())) for g, t in zip(rngs, lengths, strict=True)]
@@ -260,6 +262,7 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
         "critics": L,
         "clip": float(cfg.beta),
         "optimism": cfg.optimism,
+        "trajectory": cfg.trajectory,
         "seed": np.tile(np.asarray(seeds, dtype=np.int64), cfg.iterations),
         "step": np.repeat(ks, B),
         "iteration": np.repeat(ks, B),
@@ -274,17 +277,19 @@ def run_tabular(cfg: TabularConfig, critics: int, seeds: list[int]) -> pd.DataFr
 
 
 def summarise_tabular(df: pd.DataFrame, threshold: float = 0.99) -> pd.DataFrame:
-    """Per (optimism, critics): final value mean/std over seeds, seeds stuck below threshold x
+    """Per (trajectory, optimism, critics): final value mean/std over seeds, seeds stuck below threshold x
     expert at the last iteration, and the first k at which the seed-mean reaches it (or None).
     final_std is the population std (ddof=0), which is what results.md's "+-" uses."""
     rows = []
-    for (rule, L), g in df.groupby(["optimism", "critics"], sort=True):
+    if "trajectory" not in df:  # rows from before the column existed: fixed-length critics
+        df = df.assign(trajectory="fixed")
+    for (traj, rule, L), g in df.groupby(["trajectory", "optimism", "critics"], sort=True):
         target = threshold * g["expert_return"].iloc[0]
         final = g[g["iteration"] == g["iteration"].max()]["det_return"]
         curve = g.groupby("iteration")["det_return"].mean()
         reached = curve.index[curve.to_numpy() >= target]
         rows.append({
-            "optimism": rule, "critics": int(L), "seeds": int(final.size),
+            "trajectory": traj, "optimism": rule, "critics": int(L), "seeds": int(final.size),
             "final_mean": float(final.mean()), "final_std": float(final.std(ddof=0)),
             "stuck": int((final < target).sum()),
             "first_k": int(reached[0]) if len(reached) else None,

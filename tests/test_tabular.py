@@ -27,7 +27,7 @@ def final_values(df: pd.DataFrame) -> pd.Series:
 
 @pytest.fixture(scope="module")
 def mean_std_runs() -> dict[int, pd.DataFrame]:
-    cfg = TabularConfig(optimism="mean-std")
+    cfg = TabularConfig(optimism="mean-std", trajectory="fixed")
     return {L: run_tabular(cfg, L, SEEDS) for L in (1, 3)}
 
 
@@ -113,9 +113,10 @@ def test_vectorised_rollout_matches_a_step_by_step_walk():
 
 
 def test_one_critic_gets_stuck_three_critics_do_not(mean_std_runs):
-    # The paper's claim (results.md): a single count table can lock onto a wrong action,
-    # a few critics combined by mean - beta std reach the expert on every seed. It is a rare
-    # event (over 500 seeds: 7 stuck with L=1, 0 with L=3); here seed 5 is the stuck one.
+    # The paper's claim (results.md) with fixed-length critic trajectories (the option): a single
+    # count table can lock onto a wrong action, a few critics combined by mean - beta std reach
+    # the expert on every seed. It is a rare event (over 500 seeds: 7 stuck with L=1, 0 with
+    # L=3); here seed 5 is the stuck one. The geometric default: test_fidelity / README.
     expert = mean_std_runs[1]["expert_return"].iloc[0]
     final_1 = final_values(mean_std_runs[1])
     assert (final_1 < 0.99 * expert).sum() >= 1
@@ -125,7 +126,7 @@ def test_one_critic_gets_stuck_three_critics_do_not(mean_std_runs):
 
 def test_rules_agree_for_one_critic(mean_std_runs):
     # with L = 1, min and mean - beta std (std = 0) are the same backup
-    cfg = TabularConfig(optimism="min", iterations=30)
+    cfg = TabularConfig(optimism="min", iterations=30, trajectory="fixed")
     a = run_tabular(cfg, 1, [0, 5])
     b = mean_std_runs[1]
     b = b[b["seed"].isin([0, 5]) & (b["iteration"] <= 30)].reset_index(drop=True)

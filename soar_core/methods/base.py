@@ -32,6 +32,7 @@ class Context:
     device: torch.device
     rng: np.random.Generator
     expert: ExpertData | None
+    critic_reward: str = "learned"  # "env": critics train on the stored env reward (paper code)
 
 
 @dataclass
@@ -49,6 +50,9 @@ class Method:
     uses_sac: ClassVar[bool] = True
     imitation: ClassVar[bool] = True  # imitation methods never let critics see the env reward
     needs_rollouts: ClassVar[bool] = True  # the cost update reads fresh agent trajectories
+    # whether `--critic-reward env` (the public code's critics, on the env reward) applies
+    env_critics_apply: ClassVar[bool] = False
+    env_critics_refusal: ClassVar[str] = "its public code does not train critics on the env reward"
     Config: ClassVar[type] = NoConfig
     clip_presets: ClassVar[dict[str, float]] = {}  # sigma of +soar per environment
     default_clip: ClassVar[float] = 5.0  # sigma where no preset exists
@@ -69,10 +73,19 @@ class Method:
         raise RuntimeError(f"{self.name} trains no critics, so it defines no reward")
 
     def critic_batch(self, buffer: ReplayBuffer, idx: np.ndarray) -> Batch:
-        """Each pair's minibatch [L, B, ...], relabelled with the current learned reward."""
+        """Each pair's minibatch [L, B, ...], relabelled with the current learned reward, or,
+        in the paper-code mode (`critic_reward="env"`), with the env reward stored in the buffer
+        as the public code does."""
+        if self.ctx.critic_reward == "env":
+            return buffer.gather(idx, env_reward=True)
         batch = buffer.gather(idx)
         with torch.no_grad():
             return batch._replace(rew=self.reward(batch.obs, batch.act, batch.next_obs))
+
+    def actor_obs(self, buffer: ReplayBuffer, idx: np.ndarray) -> torch.Tensor:
+        """The actor's batch of states [B, d] at buffer rows idx [B] (its own draw, not a
+        critic's); SQIL mixes expert states in."""
+        return torch.from_numpy(buffer.obs[idx]).to(self.ctx.device)
 
     def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """The policy of a method that trains no SAC (`uses_sac = False`, e.g. BC)."""
@@ -105,6 +118,7 @@ class RewardNetMethod(Method):
     `update`, their cost step."""
 
     Config = RewardConfig
+    env_critics_apply = True
 
     def __init__(self, ctx: Context, cfg: RewardConfig):
         super().__init__(ctx, cfg)

@@ -8,19 +8,21 @@ trained on the frozen state-action reward
 
 with p uniform on the action box (log p = -sum log(high - low)).
 
-q is a tanh-squashed Gaussian rescaled to the box (MLP mean and log-std, log-std clamped to
-[-20, 2]), the same family as SAC's actor: it is a density on the action box, so log q - log p
-is a log-ratio of two densities with the same support, and the learner's actions (always inside
-the box) are scored by the density they were drawn from. Actions at the boundary are pulled
-`action_eps` (in half-widths) inside before atanh so log q stays finite.
+q is, by default, the public code's prior: a plain, unsquashed Gaussian on the raw action (MLP
+with the reward net's hidden sizes, 64-64, 128-128 on Ant, ReLU; mean and log-std heads, log-std
+clamped to [-20, 2]). That fixes the reward's scale, on which the paper's CSIL sigma presets were
+tuned: on the 16 Hopper demonstrations uniform actions score about -4 with it, against about -17
+with a tanh-squashed 256-256 q (algorithms.md section 3). `prior="squashed"` keeps the squashed
+alternative: a density on the action box like p (a log-ratio of two densities with the same
+support), with boundary actions pulled `action_eps` (in half-widths) inside before atanh.
 
 Following the paper's code (not the original CSIL): SAC's policy is *not* initialised from q and
 is *not* regularised towards it (no KL term); q only defines the reward. Neither option is
 offered: both would need the method to reach SAC's actor, which the `Method` interface does not
 give it.
 
-log q is unbounded below (an action far from a confident q's mean can score -1e3 or less), as in
-the paper; `reward_clip` > 0 clamps r to +-reward_clip (off by default). The reward never changes
+log q is unbounded below (an action far from a confident q's mean scores very low), as in the
+paper; `reward_clip` > 0 clamps r to +-reward_clip (off by default). The reward never changes
 after pre-training, so the method reads no agent rollouts (`needs_rollouts = False`: no reward
 rollouts are collected, and `env_steps_total` counts only the policy phase).
 """
@@ -32,20 +34,24 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from soar_core.errors import UsageError
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.networks import SquashedGaussianPolicy
+from soar_core.networks import GaussianPolicy, SquashedGaussianPolicy
 from soar_core.rewards import behaviour_clone
+
+PRIORS = ("gaussian", "squashed")
 
 
 @dataclass
 class CSILConfig:
-    bc_hidden: tuple[int, ...] = (256, 256)
+    prior: str = "gaussian"  # gaussian: the public code's unsquashed q; squashed: tanh on the box
+    reward_hidden: tuple[int, ...] = (64, 64)  # q's hidden sizes: the reward net's (Ant: 128-128)
     bc_lr: float = 1e-4
     bc_weight_decay: float = 1e-3
     bc_batch: int = 256
     bc_epochs: int = 10
     reward_scale: float = 0.1  # r = reward_scale * (log q - log p)
-    action_eps: float = 1e-4  # boundary actions are pulled this far inside (in half-widths)
+    action_eps: float = 1e-4  # squashed prior: boundary actions pulled this far inside
     reward_clip: float = 0.0  # > 0: clamp r to +-reward_clip; 0: the paper's unclipped reward
 
 
@@ -54,6 +60,7 @@ class CSIL(Method):
     description = "coherent soft IL: frozen reward 0.1 (log q_BC(a|s) - log p(a))"
     state_only = False
     needs_rollouts = False
+    env_critics_apply = True
     Config = CSILConfig
     clip_presets = {"Hopper-v5": 5, "Walker2d-v5": 0.5, "Ant-v5": 10, "Humanoid-v5": 0.1,
                     "HalfCheetah-v5": 5}
@@ -61,8 +68,11 @@ class CSIL(Method):
     def __init__(self, ctx: Context, cfg: CSILConfig):
         super().__init__(ctx, cfg)
         dev = ctx.device
-        self.q = SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, tuple(cfg.bc_hidden),
-                                        ctx.low, ctx.high).to(dev)
+        if cfg.prior not in PRIORS:
+            raise UsageError(f"csil: prior must be one of {', '.join(PRIORS)}, got '{cfg.prior}'")
+        hidden = tuple(cfg.reward_hidden)
+        self.q = (GaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden) if cfg.prior == "gaussian" else
+                  SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden, ctx.low, ctx.high)).to(dev)
         self.log_p = -float(np.log(np.asarray(ctx.high, np.float64)
                                    - np.asarray(ctx.low, np.float64)).sum())
         self.expert = (to_tensor(ctx.expert.observations, dev), to_tensor(ctx.expert.actions, dev))

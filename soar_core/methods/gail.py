@@ -52,6 +52,8 @@ class GAIL(Method):
     name = "gail"
     description = "GAIL with a SAC generator: reward -log(1 - sigmoid D(s, a))"
     state_only = False
+    env_critics_refusal = ("the public GAIL baseline (PPO from `imitation`) trains on the "
+                           "discriminator's reward")
     Config = GAILConfig
     default_clip = 10.0
 

@@ -17,6 +17,7 @@ class TrueRewardSAC(Method):
     needs_expert = False
     needs_rollouts = False
     imitation = False
+    env_critics_apply = True  # always: this is RL on the env reward
 
     def critic_batch(self, buffer: ReplayBuffer, idx: np.ndarray) -> Batch:
         return buffer.gather(idx, env_reward=True)

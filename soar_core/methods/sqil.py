@@ -4,9 +4,11 @@ transitions labelled reward 1 with the learner's own (replay-buffer) transitions
 Each critic pair's minibatch of B transitions is half and half, as in the SQIL paper (balanced
 batches): B - B // 2 learner transitions at the pair's own buffer indices and B // 2 expert
 transitions drawn uniformly (with replacement, the run's rng) from the demonstrations, fresh for
-each pair. `done` comes from the data (the expert's `terminated`, the buffer's terminations),
-never from a time limit. The environment's reward never enters, and nothing is learned besides
-SAC: there is no cost update (`needs_rollouts = False`).
+each pair. The actor's batch of states is mixed the same way (its own learner rows plus fresh
+expert states), as in the public code [common/sac_sqil.py]. `done` comes from the data (the
+expert's `terminated`, the buffer's terminations), never from a time limit. The environment's
+reward never enters, and nothing is learned besides SAC: there is no cost update
+(`needs_rollouts = False`).
 
 sigma for `sqil+soar` was not tuned by the paper: its rewards are 0/1, a tenth of the +-10 scale
 of the tuned methods, so the default is a tenth of their median sigma (10): 1.
@@ -33,6 +35,7 @@ class SQIL(Method):
     description = "soft Q imitation: expert transitions reward 1, learner transitions 0"
     state_only = None  # the label is the data's source, not a function of (s, a)
     needs_rollouts = False
+    env_critics_refusal = "its critics train on its 0/1 labels, in the public code too"
     Config = SQILConfig
     default_clip = 1.0
 
@@ -46,12 +49,23 @@ class SQIL(Method):
         """The label of any learner (buffer) transition: 0."""
         return torch.zeros(obs.shape[:-1], device=obs.device)
 
+    def _n_expert(self, batch: int) -> int:
+        return int(round(batch * self.cfg.expert_fraction))
+
+    def _expert_rows(self, shape: tuple[int, ...]) -> torch.Tensor:
+        n = len(self.expert[0])
+        return torch.as_tensor(self.ctx.rng.integers(0, n, size=shape), device=self.ctx.device)
+
+    def actor_obs(self, buffer: ReplayBuffer, idx: np.ndarray) -> torch.Tensor:
+        n_e = self._n_expert(len(idx))
+        ours = super().actor_obs(buffer, idx[:len(idx) - n_e])
+        return torch.cat([ours, self.expert[0][self._expert_rows((n_e,))]])
+
     def critic_batch(self, buffer: ReplayBuffer, idx: np.ndarray) -> Batch:
         L, B = idx.shape
-        n_e = int(round(B * self.cfg.expert_fraction))
+        n_e = self._n_expert(B)
         ours = buffer.gather(idx[:, :B - n_e])
-        ie = torch.as_tensor(self.ctx.rng.integers(0, len(self.expert[0]), size=(L, n_e)),
-                             device=self.ctx.device)
+        ie = self._expert_rows((L, n_e))
         obs, act, next_obs, done = (x[ie] for x in self.expert)
         dev = self.ctx.device
         rew = torch.cat([torch.zeros(L, B - n_e, device=dev), torch.ones(L, n_e, device=dev)], 1)
