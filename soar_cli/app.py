@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -35,6 +36,11 @@ def one_line_errors(fn):
         except SoarError as e:
             err.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
             raise typer.Exit(e.exit_code) from None
+        except OSError as e:  # read-only folder, full disk, a file where a folder should be...
+            where = f"{e.filename}: " if e.filename else ""
+            err.print(f"[red]error:[/red] {where}{e.strerror or e}; nothing written before "
+                      f"this point was removed", highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
 
     return wrapper
 
@@ -49,7 +55,35 @@ def parse_list(text: str | None, kind: type, name: str) -> list | None:
         raise UsageError(f"--{name}: cannot read '{text}' as a list of {kind.__name__}") from None
     if not values:
         raise UsageError(f"--{name} is empty")
+    if kind is float and not all(math.isfinite(v) for v in values):
+        raise UsageError(f"--{name} must be finite, got {text}")
     return values
+
+
+# Upper bounds of numeric options: beyond them a value is a typo, not a plan (and some would
+# exhaust memory before failing).
+LIMITS = {"seeds": 2**31 - 1, "seed count": 100_000, "steps": 10**9, "experts": 100_000,
+          "critics": 64, "tabular critics": 1000, "workers": 1024, "threads": 1024,
+          "parallel": 100_000, "time-min": 366 * 24 * 60, "cpus": 1024, "gpus": 64,
+          "mem-gb": 100_000, "n-boot": 100_000, "episodes": 100_000, "iterations": 100_000,
+          "n-actions": 10_000}
+
+
+def folder_option(path: Path, name: str) -> None:
+    """A folder option that names an existing file is refused before anything is written."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--{name} {path} is a file, not a folder")
+
+
+def at_most(value: float | None, name: str) -> None:
+    if value is not None and value > LIMITS[name]:
+        option = {"seed count": "seeds", "tabular critics": "critics"}.get(name, name)
+        raise UsageError(f"--{option} must be at most {LIMITS[name]:,}, got {value:,}")
+
+
+def finite(value: float | None, name: str) -> None:
+    if value is not None and not math.isfinite(value):
+        raise UsageError(f"--{name} must be a finite number, got {value}")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -58,16 +92,22 @@ def parse_seeds(text: str) -> list[int]:
     if len(values) == 1 and "," not in text:
         if values[0] <= 0:
             raise UsageError(f"--seeds must be a positive count or a list, got {text}")
+        at_most(values[0], "seed count")
         return list(range(values[0]))
     if any(v < 0 for v in values):
         raise UsageError(f"--seeds: seeds must be >= 0, got {text}")
+    for v in values:
+        at_most(v, "seeds")
     return values
 
 
-def positive(values: list | None, name: str, strict: bool = True) -> list | None:
+def positive(values: list | None, name: str, strict: bool = True,
+             limit: str | None = None) -> list | None:
     for v in values or []:
         if v < 0 or (strict and v == 0):
             raise UsageError(f"--{name} must be {'positive' if strict else '>= 0'}, got {v}")
+        if limit or name in LIMITS:
+            at_most(v, limit or name)
     return values
 
 
@@ -129,13 +169,17 @@ def run(
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    folder_option(out_dir, "out")
     for name, value in (("steps", steps), ("workers", workers), ("threads", threads),
                         ("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
                         ("mem-gb", mem_gb)):
+        finite(value, name)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be positive, got {value:g}")
+        at_most(value, name)
     if gpus is not None and gpus < 0:
         raise UsageError(f"--gpus must be >= 0, got {gpus}")
+    at_most(gpus, "gpus")
     slurm_only = [f"--{n}" for n, v in (("parallel", parallel), ("partition", partition),
                                         ("cpus", cpus), ("gpus", gpus), ("mem-gb", mem_gb),
                                         ("account", account), ("qos", qos), ("sbatch", sbatch))
@@ -197,12 +241,17 @@ def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism,
     from soar_cli.tabular_cmd import run_tabular_sweep
     from soar_core.tabular import TRAJECTORIES, TabularConfig
 
+    folder_option(out_dir, "out")
     if envs.split(",") != ["tabular-hard"]:
         raise UsageError("run tabular-hard in its own command (its algorithms differ)")
     if optimism not in ("mean-std", "min"):
         raise UsageError(f"--optimism must be mean-std or min, got '{optimism}'")
     if trajectory not in TRAJECTORIES:
         raise UsageError(f"--trajectory must be {' or '.join(TRAJECTORIES)}, got '{trajectory}'")
+    for name, v in (("beta", beta), ("epsilon", epsilon), ("gamma", gamma)):
+        finite(v, name)
+    at_most(iterations, "iterations")
+    at_most(n_actions, "n-actions")
     if n_actions < 2 or iterations <= 0 or not 0 < gamma < 1 or beta < 0:
         raise UsageError("tabular: need --n-actions >= 2, --iterations > 0, 0 < --gamma < 1, "
                          "--beta >= 0")
@@ -212,7 +261,8 @@ def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism,
     cfg = TabularConfig(n_actions=n_actions, epsilon=epsilon, gamma=gamma, iterations=iterations,
                         beta=beta, optimism=optimism, trajectory=trajectory)
     run_tabular_sweep(parse_list(algos, str, "algos"),
-                      positive(parse_list(critics, int, "critics"), "critics"),
+                      positive(parse_list(critics, int, "critics"), "critics",
+                               limit="tabular critics"),
                       parse_seeds(seeds), cfg, out_dir, force, dry_run, out)
 
 
@@ -261,6 +311,10 @@ def collect_experts(
         raise UsageError(f"--steps must be positive, got {steps}")
     if episodes is not None and episodes <= 0:
         raise UsageError(f"--episodes must be positive, got {episodes}")
+    at_most(steps, "steps")
+    at_most(episodes, "episodes")
+    folder_option(out_dir, "out")
+    finite(expert_return, "expert-return")
     env_list = parse_list(envs, str, "envs")
     for e in env_list:
         env_info(e)
@@ -418,6 +472,13 @@ def report(
     n_boot: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
 ) -> None:
     """Figures, tables and report.md from learning curves (`soar analyze` is the same)."""
+    folder_option(out_dir, "out")
+    finite(threshold, "threshold")
+    if not 0 < threshold <= 2:
+        raise UsageError(f"--threshold must be in (0, 2], got {threshold}")
+    if n_boot < 1:
+        raise UsageError(f"--n-boot must be positive, got {n_boot}")
+    at_most(n_boot, "n-boot")
     from soar_core.report import build_report, print_summary
 
     paths = inputs or [Path("results")]
@@ -452,7 +513,9 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
                    for p in results.glob(pattern)})
     if not dirs:
         raise SoarError(f"no runs in {results}")
-    print_outcome(out, dirs, f"{results}", alive=slurm_jobs_alive(dirs))
+    c = print_outcome(out, dirs, f"{results}", alive=slurm_jobs_alive(dirs))
+    if c["failed"]:
+        raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
 
 
 def main() -> None:

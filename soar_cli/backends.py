@@ -23,8 +23,14 @@ Liveness. A run that is executing holds an exclusive `flock` on `run_dir/.lock` 
 kernel when its process dies, however it dies). The sweep also writes `run_dir/job.json` with the
 backend's job id. A run whose status says "running" but whose lock is free and whose SLURM job
 (if any) is gone was killed: it is resumable, shown as "interrupted", and the next `soar run`
-resumes it. A run that is live (lock held, or its SLURM job still queued or running) is never
-started twice nor deleted by `--force`.
+resumes it. A run that is live (lock held, its status naming a live process on this host, or
+its SLURM job still queued or running) is never started twice nor deleted by `--force`.
+
+Local and SLURM runs train in a forked child of the job process (`RunJob(supervise=True)`), so
+that a child killed by a signal is recorded with that signal; stop signals reach the child,
+which checkpoints at a safe point (`soar_core.runs.deferred_stop_signals`) before the job's own
+handler (submitit's requeue) runs. Local runs also stop, after a checkpoint, when the
+`soar run` that started them is gone.
 """
 
 from __future__ import annotations
@@ -47,9 +53,10 @@ from typing import Any
 
 import submitit
 
+from soar_core.config import RunConfig
 from soar_core.errors import SoarError, UsageError
-from soar_core.results import atomic_write_text, read_status, write_status
-from soar_core.runs import execute, is_done, log_event
+from soar_core.results import atomic_write_text, read_json_object, read_status, write_status
+from soar_core.runs import STOP_SIGNALS, execute, is_done, log_event, proc_start
 
 LOCK, JOB = ".lock", "job.json"
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # local runs: a month, i.e. no practical limit
@@ -76,17 +83,52 @@ def run_lock(run_dir: Path) -> Iterator[bool]:
 
 
 def lock_held(run_dir: Path) -> bool:
-    if not (run_dir / LOCK).exists():
+    """Someone holds the run's flock. Opened read-only, so a read-only results folder can be
+    inspected (a flock needs no write access)."""
+    try:
+        fd = os.open(run_dir / LOCK, os.O_RDONLY)
+    except OSError:
         return False
-    with run_lock(run_dir) as got:
-        return not got
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def process_alive(pid: Any, started_before: float | None = None) -> bool:
+    """pid is a live process on this host (and, with `started_before`, started no later than
+    that time, so a recycled pid is not mistaken for it)."""
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # alive, someone else's
+    start = proc_start(pid)
+    if start == -1.0:  # a zombie
+        return False
+    return started_before is None or start is None or start <= started_before + 2.0
+
+
+def owner_alive(st: dict[str, Any]) -> bool:
+    """The process that status.json says is running the run is alive on this host (not this
+    process): the second check behind the lock file, which a user can delete."""
+    if st.get("state") != "running" or st.get("host") != socket.gethostname():
+        return False
+    if st.get("pid") == os.getpid():
+        return False
+    started = st.get("started")
+    return process_alive(st.get("pid"), started if isinstance(started, int | float) else None)
 
 
 def read_job(run_dir: Path) -> dict[str, Any]:
-    try:
-        return json.loads((run_dir / JOB).read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
+    """job.json ({} when missing or damaged: a run with no known job)."""
+    return read_json_object(run_dir / JOB) or {}
 
 
 def slurm_jobs_alive(run_dirs: list[Path]) -> set[str] | None:
@@ -108,7 +150,7 @@ def slurm_jobs_alive(run_dirs: list[Path]) -> set[str] | None:
 
 def is_live(run_dir: Path, alive: set[str] | None) -> bool:
     """Executing now, or queued on SLURM. `alive` is `slurm_jobs_alive()` (None: unknown)."""
-    if lock_held(run_dir):
+    if lock_held(run_dir) or owner_alive(read_status(run_dir)):
         return True
     job = read_job(run_dir)
     if job.get("backend") != "slurm" or read_status(run_dir).get("state") in FINAL:
@@ -121,6 +163,8 @@ def effective_state(run_dir: Path, alive: set[str] | None) -> str:
     state = read_status(run_dir).get("state", "pending")
     if state == "running" and not is_live(run_dir, alive):
         return "interrupted"
+    if state in ("done", "unknown"):  # done only with a complete curve (runs.is_done)
+        return "done" if is_done(run_dir) else ("incomplete" if state == "done" else "unknown")
     return state
 
 
@@ -142,21 +186,75 @@ class RunJob(submitit.helpers.Checkpointable):
     is already done, else executes it, resuming its checkpoint if there is one.
     """
 
-    def __init__(self, threads: int | None = 1):
-        self.threads = threads
+    def __init__(self, threads: int | None = 1, supervise: bool = False,
+                 owner: tuple[int, float | None] | None = None):
+        self.threads, self.supervise, self.owner = threads, supervise, owner
 
     def __call__(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
+        d = Path(run_dir)
+        with run_lock(d) as got:
+            if not got or owner_alive(read_status(d)):  # the lock file may have been deleted
+                return "busy"
+            if is_done(d, RunConfig.from_dict(cfg_dict)):
+                return "done"
+            if not self.supervise:
+                return self._execute(cfg_dict, run_dir, expert_root)
+            return self._supervised(cfg_dict, run_dir, expert_root)
+
+    def _execute(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
         if self.threads:
             import torch
 
             torch.set_num_threads(self.threads)
+        return execute(cfg_dict, run_dir, expert_root, info=_job_info(), owner=self.owner)
+
+    def _supervised(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
+        """Train in a forked child and wait for it, so that a run killed by a signal (the
+        out-of-memory killer's SIGKILL, a segfault) is recorded with that signal and the last
+        lines of its log. Stop signals are passed on to the child, which checkpoints; once it has,
+        the signal's previous handler (submitit's requeue) runs here."""
         d = Path(run_dir)
-        with run_lock(d) as got:
-            if not got:
-                return "busy"
-            if is_done(d):
-                return "done"
-            return execute(cfg_dict, run_dir, expert_root, info=_job_info())
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: train, report the state through the pipe, never return
+            code = 1
+            try:
+                os.close(r)
+                for s in STOP_SIGNALS:
+                    signal.signal(s, signal.SIG_DFL)
+                state = self._execute(cfg_dict, run_dir, expert_root)
+                os.write(w, state.encode())
+                code = 0
+            except BaseException:  # noqa: BLE001 (KeyboardInterrupt after a checkpoint, ...)
+                with contextlib.suppress(Exception):
+                    os.write(w, b"interrupted")
+            finally:
+                os._exit(code)
+        os.close(w)
+        received: list[int] = []
+
+        def forward(signum: int, frame: Any) -> None:
+            received.append(signum)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signum)
+
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            previous = {s: signal.signal(s, forward) for s in STOP_SIGNALS}
+        try:
+            _, status = os.waitpid(pid, 0)
+            with os.fdopen(r, "rb") as f:
+                state = f.read().decode() or None
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
+        if os.WIFSIGNALED(status):
+            return _record_killed(d, os.WTERMSIG(status), pid)
+        if state == "interrupted" and received:
+            handler = previous.get(received[-1])
+            if callable(handler):
+                handler(received[-1], None)
+        return state or _record_killed(d, None, pid, os.WEXITSTATUS(status))
 
     def checkpoint(self, cfg_dict: dict[str, Any], run_dir: str,
                    expert_root: str) -> submitit.helpers.DelayedSubmission:
@@ -170,6 +268,31 @@ class RunJob(submitit.helpers.Checkpointable):
             log_event(d, f"interrupted (preempted or timed out), requeued: {_job_info()}")
             write_status(d, "pending", requeued=True, **_job_info())
         return super().checkpoint(cfg_dict, run_dir, expert_root)
+
+
+def log_tail(run_dir: Path, n: int = 5) -> list[str]:
+    try:
+        return [ln for ln in (run_dir / "log.txt").read_text().splitlines() if ln.strip()][-n:]
+    except OSError:
+        return []
+
+
+def _record_killed(run_dir: Path, sig: int | None, pid: int, code: int | None = None) -> str:
+    """A run whose process died without recording an outcome: failed, with why and the tail of
+    its log, in status.json and log.txt."""
+    if sig is not None:
+        name = signal.Signals(sig).name
+        why = f"killed by {name} (signal {sig})" + (
+            ": often the out-of-memory killer" if sig == signal.SIGKILL else "")
+    else:
+        why = f"exited with code {code} without recording an outcome"
+    tail = log_tail(run_dir)
+    with contextlib.suppress(OSError):
+        log_event(run_dir, f"the run's process {pid} was {why}" if sig is not None else
+                  f"the run's process {pid} {why}")
+        write_status(run_dir, "failed", error=f"process {pid} {why}", log=str(run_dir / "log.txt"),
+                     log_tail=tail, signal=sig)
+    return "failed"
 
 
 # ------------------------------------------------------------------------------- backends
@@ -245,6 +368,8 @@ def _settle(task: Task, job: submitit.Job | None, why: str = "") -> str:
             error = lines[-1].strip() if lines else type(e).__name__
     if result == "busy":  # another process holds the run: it is not ours to settle
         return "running"
+    if result == "interrupted" or (state == "pending" and st.get("interrupted")):
+        return "pending"  # stopped by a signal after a checkpoint: the next run resumes it
     if result in FINAL:
         return result
     log = str(job.paths.stderr) if job is not None else str(task.run_dir / "log.txt")
@@ -316,15 +441,17 @@ def run_local(tasks: list[Task], expert_root: Path, folder: Path, report: Report
     ex = submitit.LocalExecutor(folder=folder)
     ex.update_parameters(timeout_min=time_min or LOCAL_TIMEOUT_MIN)
     queue, running = list(tasks), {}
+    owner = (os.getpid(), proc_start(os.getpid()))  # jobs stop if this sweep dies
     with _stoppable():
         try:
             while queue or running:
                 while queue and len(running) < workers:
                     t = queue.pop(0)
                     with _thread_env(threads), _child_stderr(folder / "controllers.log"):
-                        job = ex.submit(RunJob(threads), t.cfg, str(t.run_dir), str(expert_root))
+                        job = ex.submit(RunJob(threads, supervise=True, owner=owner), t.cfg,
+                                        str(t.run_dir), str(expert_root))
+                    running[job] = t  # before anything else can fail: `finally` cancels it
                     _write_job(t, "local", job)
-                    running[job] = t
                 for job, t in list(running.items()):
                     if job.done():
                         del running[job]
@@ -354,8 +481,8 @@ def run_slurm(tasks: list[Task], expert_root: Path, folder: Path, report: Report
         raise UsageError(f"SLURM options: {str(e).splitlines()[0]}") from None
     try:
         with ex.batch():
-            jobs = [ex.submit(RunJob(threads), t.cfg, str(t.run_dir), str(expert_root))
-                    for t in tasks]
+            jobs = [ex.submit(RunJob(threads, supervise=True), t.cfg, str(t.run_dir),
+                              str(expert_root)) for t in tasks]
     except Exception as e:  # sbatch refused (bad partition, account, limits...)
         lines = [ln for ln in str(e).splitlines() if ln.strip()]
         raise SoarError(f"sbatch failed: {lines[-1] if lines else type(e).__name__}") from None

@@ -39,7 +39,7 @@ from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
 from soar_core.results import CONFIG, atomic_write_text, read_curve, read_status, write_status
-from soar_core.runs import check_expert, resolve
+from soar_core.runs import check_expert, is_done, resolve
 
 BACKENDS = ("local", "slurm", "debug")
 SUBMITIT_DIR = "_submitit"  # beside the run folders: submitit's pickles and job logs
@@ -109,6 +109,10 @@ def _total_steps(d: Path) -> int | None:
 def _note(d: Path, state: str, st: dict) -> str:
     if state == "failed":
         return st.get("error", "") + (f"  log: {st['log']}" if st.get("log") else "")
+    if state == "incomplete":
+        return "status says done but the curve does not reach the budget: the next run redoes it"
+    if state == "unknown":
+        return "status.json is damaged and the curve is not complete: the next run resumes it"
     if state == "interrupted":
         if (d / CHECKPOINT).exists():
             return "resumes from its checkpoint"
@@ -221,9 +225,13 @@ def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: 
             continue
         if force and d.exists():
             shutil.rmtree(d)
-        elif read_status(d).get("state") == "done":
+        elif is_done(d, job.cfg):
             done += 1
             continue
+        elif d.exists() and read_status(d).get("state") in ("done", "unknown"):
+            console.print(f"{d.name}: status.json says done but the curve is incomplete, or the "
+                          f"status is damaged and the curve does not complete it: it runs again",
+                          highlight=False, soft_wrap=True)
         resumed += (d / CHECKPOINT).exists()
         todo.append(job)
     if done:

@@ -55,14 +55,16 @@ class ReplayBuffer:
         return Batch(t(self.obs), t(self.act), rew, t(self.next_obs), t(self.done))
 
     def state_dict(self) -> dict:
+        """Tensors and ints only, so checkpoints load with `weights_only=True`."""
         n = self.size
-        return {
-            "obs": self.obs[:n].copy(), "act": self.act[:n].copy(), "env_rew": self.env_rew[:n].copy(),
-            "next_obs": self.next_obs[:n].copy(), "done": self.done[:n].copy(), "ptr": self.ptr,
-        }
+        out: dict = {k: torch.from_numpy(getattr(self, k)[:n].copy())
+                     for k in ("obs", "act", "env_rew", "next_obs", "done")}
+        out["ptr"] = self.ptr
+        return out
 
     def load_state_dict(self, state: dict) -> None:
         n = len(state["obs"])
         for k in ("obs", "act", "env_rew", "next_obs", "done"):
-            getattr(self, k)[:n] = state[k]
+            v = state[k]
+            getattr(self, k)[:n] = v.numpy() if isinstance(v, torch.Tensor) else v
         self.size, self.ptr = n, int(state["ptr"])

@@ -20,6 +20,7 @@ from soar_core.sac import SACConfig
 # OPT-AIL's per-critic penalty, SQIL's mixed actor batch, BC's budget) and `critic_reward`.
 SCHEMA_VERSION = 2
 CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
+CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes")  # LoopConfig fields not in run ids
 
 
 @dataclass
@@ -32,7 +33,8 @@ class LoopConfig:
     rollouts: int = 10  # fresh stochastic trajectories per iteration for the cost update
     eval_episodes: int = 20  # deterministic and stochastic episodes each, on the true reward
     horizon: int = 1000  # T
-    checkpoint_every: int = 5  # iterations between checkpoints
+    checkpoint_every: int = 5  # iterations between checkpoints (at most)
+    checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
 
 
 @dataclass
@@ -68,6 +70,8 @@ class RunConfig:
     def run_id(self) -> str:
         d = self.to_dict()
         d.pop("device")
+        for k in CHECKPOINT_FIELDS:  # when state is saved does not change what a run computes
+            d["loop"].pop(k)
         if not d["expert_data"]:  # runs that read no demonstrations keep the ids they had
             d.pop("expert_data")
         d["schema"] = SCHEMA_VERSION

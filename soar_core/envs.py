@@ -22,6 +22,7 @@ class EnvInfo:
     horizon: int  # T, the episode cap
     default_steps: int  # policy-phase env steps of a full run (the paper's plot cap)
     cheap: bool = False  # seconds-scale, for demos and tests
+    act_limit: float = 1.0  # the action box is [-act_limit, act_limit]^act_dim
 
 
 ENVIRONMENTS: dict[str, EnvInfo] = {
@@ -30,10 +31,10 @@ ENVIRONMENTS: dict[str, EnvInfo] = {
         EnvInfo("Hopper-v5", 11, 3, 1000, 1_000_000),
         EnvInfo("Walker2d-v5", 17, 6, 1000, 1_500_000),
         EnvInfo("Ant-v5", 105, 8, 1000, 1_200_000),
-        EnvInfo("Humanoid-v5", 348, 17, 1000, 1_000_000),
+        EnvInfo("Humanoid-v5", 348, 17, 1000, 1_000_000, act_limit=0.4),
         EnvInfo("HalfCheetah-v5", 17, 6, 1000, 1_500_000),
-        EnvInfo("Pendulum-v1", 3, 1, 200, 30_000, cheap=True),
-        EnvInfo("InvertedPendulum-v5", 4, 1, 1000, 50_000, cheap=True),
+        EnvInfo("Pendulum-v1", 3, 1, 200, 30_000, cheap=True, act_limit=2.0),
+        EnvInfo("InvertedPendulum-v5", 4, 1, 1000, 50_000, cheap=True, act_limit=3.0),
     ]
 }
 TABULAR_ENVS = ("tabular-hard",)

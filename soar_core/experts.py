@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from soar_core.envs import ENVIRONMENTS
 from soar_core.errors import SoarError
 from soar_core.rollout import Episodes
 
@@ -110,6 +111,8 @@ def atomic_write_bytes(path: Path, write) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
+            f.flush()
+            os.fsync(f.fileno())  # the bytes are on disk before the name points at them
         os.chmod(tmp, 0o644)  # mkstemp makes files private; results are meant to be shared
         os.replace(tmp, path)
     except BaseException:
@@ -170,7 +173,11 @@ def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = No
         raise SoarError(f"expert file {path} is corrupt or truncated ({type(e).__name__}); "
                         f"re-create it (`soar collect-experts --envs {env_id} --force`)") from None
     data = as_expert_data(arrays, meta, path)
-    validate(data, path, obs_dim, act_dim)
+    known = ENVIRONMENTS.get(env_id)
+    validate(data, path, obs_dim, act_dim, known.act_limit if known else None)
+    named = meta.get("env")
+    if named is not None and named != env_id:
+        raise SoarError(f"expert metadata {d / 'meta.json'} is for {named}, not {env_id}")
     return data
 
 
@@ -186,9 +193,14 @@ def as_expert_data(arrays: dict[str, np.ndarray], meta: dict[str, Any],
     return ExpertData(**out, meta=meta)
 
 
+MAX_ABS_OBS = 1e6  # MuJoCo observations are far below this; beyond it the data is broken
+ACTION_TOLERANCE = 1e-3  # actions may exceed the box by this fraction of its half-width
+
+
 def validate(data: ExpertData, path: Path | str, obs_dim: int | None = None,
-             act_dim: int | None = None) -> None:
-    """Shapes, episode structure, NaN, and that the pairs are aligned; one-line `SoarError`s."""
+             act_dim: int | None = None, act_limit: float | None = None) -> None:
+    """Shapes, episode structure, NaN, value ranges (actions in the box, observations of a sane
+    magnitude), and that the pairs are aligned; one-line `SoarError`s."""
     n = len(data.observations)
     if data.observations.ndim != 2 or data.actions.ndim != 2 or data.next_observations.ndim != 2:
         raise SoarError(f"expert file {path} is malformed: observations, next_observations and "
@@ -209,6 +221,10 @@ def validate(data: ExpertData, path: Path | str, obs_dim: int | None = None,
         raise SoarError(f"expert file {path} is malformed: episode_lengths do not add up to "
                         f"{n} steps")
     expected = data.meta.get("episodes")
+    if expected is not None and (isinstance(expected, bool) or not isinstance(expected, int)
+                                 or expected <= 0):
+        raise SoarError(f"expert metadata beside {path} is malformed: episodes is {expected!r}, "
+                        f"not a positive integer")
     if isinstance(expected, int) and expected != data.episodes:
         raise SoarError(f"expert file {path} is truncated: meta.json says {expected} episodes, "
                         f"the file holds {data.episodes}")
@@ -221,6 +237,16 @@ def validate(data: ExpertData, path: Path | str, obs_dim: int | None = None,
     for k in ("observations", "actions", "next_observations"):
         if not np.isfinite(getattr(data, k)).all():
             raise SoarError(f"expert file {path} contains NaN or inf in {k}")
+    for k in ("observations", "next_observations"):
+        big = float(np.abs(getattr(data, k)).max(initial=0.0))
+        if big > MAX_ABS_OBS:
+            raise SoarError(f"expert file {path} has {k} of magnitude {big:.3g} (above "
+                            f"{MAX_ABS_OBS:.0g}): not observations of this environment")
+    if act_limit is not None:
+        worst = float(np.abs(data.actions).max(initial=0.0))
+        if worst > act_limit * (1 + ACTION_TOLERANCE):
+            raise SoarError(f"expert file {path} has actions up to {worst:.4g}, outside the "
+                            f"action box [-{act_limit:g}, {act_limit:g}]")
     inside = np.ones(n, bool)  # step t whose successor t + 1 is in the same episode
     inside[np.cumsum(data.episode_lengths) - 1] = False
     differs = np.zeros(n, bool)

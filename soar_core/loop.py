@@ -10,6 +10,7 @@ boundary, so a resumed run continues exactly where an uninterrupted one would be
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +32,18 @@ from soar_core.rollout import Episodes, run_episodes
 from soar_core.sac import SAC
 
 CHECKPOINT = "checkpoint.pt"
+
+
+class Diverged(SoarError):
+    """A loss became NaN or infinite: the run stops, is marked failed, and is not done."""
+
+
+class Interrupted(Exception):
+    """A stop was requested (a signal): the run's state is checkpointed at `where`."""
+
+    def __init__(self, signum: int, where: str):
+        super().__init__(f"signal {signum} at {where}")
+        self.signum, self.where = signum, where
 
 
 def select_device(name: str = "auto") -> torch.device:
@@ -71,17 +84,30 @@ class Trainer:
         self.rows: list[dict[str, Any]] = []
         self.env_steps_total = 0
         self.wall_before = 0.0  # seconds spent before the last resume
+        self.notes: list[str] = []  # what happened on the way in (e.g. a corrupt checkpoint)
+        self.stop_signal: int | None = None  # set by a signal handler: checkpoint and stop
+        self.stop_reason: str | None = None  # why, when it was not a signal (logged)
+        self.partial: dict[str, Any] | None = None  # progress inside an iteration, from a resume
+        self._t0 = time.perf_counter()
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
 
     # ----------------------------------------------------------------------------- phases
-    def policy_phase(self, n_steps: int) -> dict[str, float]:
-        """n_steps env steps with the stochastic policy, one SAC update per step."""
+    def policy_phase(self, n_steps: int, it: int | None = None) -> dict[str, float]:
+        """n_steps env steps with the stochastic policy, one SAC update per step.
+
+        A stop request (`self.stop_signal`, set by a signal handler) is honoured between two
+        steps: the state there is checkpointed with the iteration's progress and `Interrupted`
+        raised. A resumed run continues that iteration from the next step (with a fresh episode).
+        """
         cfg, L, B = self.cfg, self.cfg.sac.critics, self.cfg.sac.batch_size
+        start, sums, n_updates = 0, {}, 0
+        if self.partial is not None and self.partial["iteration"] == it:
+            start, sums, n_updates = (self.partial["steps_done"], dict(self.partial["sums"]),
+                                      self.partial["n_updates"])
+        self.partial = None
         obs, _ = self.env.reset(seed=_seeds(self.rng, 1)[0])
-        sums: dict[str, torch.Tensor] = {}
-        n_updates = 0
-        for _ in range(n_steps):
+        for i in range(start, n_steps):
             if self.buffer.size < cfg.loop.start_steps:
                 act = self.rng.uniform(self.low, self.high).astype(np.float32)
             else:
@@ -98,7 +124,11 @@ class Trainer:
                 for k, v in self.sac.update(batch, actor_obs).items():
                     sums[k] = sums[k] + v if k in sums else v
                 n_updates += 1
-        self.env_steps_total += n_steps
+            self.env_steps_total += 1
+            if self.stop_signal is not None and it is not None and self.run_dir is not None:
+                self.checkpoint(self.wall(), partial={"iteration": it, "steps_done": i + 1,
+                                                      "sums": sums, "n_updates": n_updates})
+                raise Interrupted(self.stop_signal, f"iteration {it + 1}, step {i + 1}/{n_steps}")
         return {k: (v / n_updates).item() for k, v in sums.items()}
 
     def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -110,24 +140,42 @@ class Trainer:
                             self.cfg.loop.horizon)
 
     # ------------------------------------------------------------------------------- loop
+    def wall(self) -> float:
+        """Seconds this run has trained, over all its attempts."""
+        return time.perf_counter() - self._t0
+
     def run(self, on_iteration: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+        """Iterate to the budget. Checkpoints at iteration boundaries every `checkpoint_every`
+        iterations or `checkpoint_minutes` minutes, whichever comes first, and when a stop is
+        requested (then raises `Interrupted`)."""
         cfg = self.cfg
-        t0 = time.perf_counter() - self.wall_before
+        self._t0 = time.perf_counter() - self.wall_before
+        last_checkpoint = time.monotonic()
         for it in range(len(self.rows), cfg.iterations):
             n_steps = min(cfg.loop.iteration_steps, cfg.steps - it * cfg.loop.iteration_steps)
-            diag = self.policy_phase(n_steps) if self.sac is not None else {}
+            diag = self.policy_phase(n_steps, it) if self.sac is not None else {}
             if self.method.needs_rollouts:
                 agent = self.episodes(cfg.loop.rollouts, False, self.rng)
                 self.env_steps_total += agent.steps
                 diag |= self.method.update(agent)
             det = self.episodes(cfg.loop.eval_episodes, True, self.eval_rng)
             sto = self.episodes(cfg.loop.eval_episodes, False, self.eval_rng)
-            row = self.make_row(it, det, sto, diag, time.perf_counter() - t0)
+            bad = sorted(k for k, v in diag.items() if not math.isfinite(v))
+            if bad:  # stop, keep the rows before it, never count as done
+                raise Diverged(f"diverged at iteration {it + 1}: {', '.join(bad)} "
+                               f"{'is' if len(bad) == 1 else 'are'} not finite")
+            row = self.make_row(it, det, sto, diag, self.wall())
             self.rows.append(row)
             if self.run_dir is not None:
                 write_curve(self.run_dir, self.rows)
-                if (it + 1) % cfg.loop.checkpoint_every == 0 and it + 1 < cfg.iterations:
-                    self.checkpoint(time.perf_counter() - t0)
+                due = ((it + 1) % cfg.loop.checkpoint_every == 0
+                       or time.monotonic() - last_checkpoint >= 60 * cfg.loop.checkpoint_minutes
+                       or self.stop_signal is not None)
+                if due and it + 1 < cfg.iterations:
+                    self.checkpoint(self.wall())
+                    last_checkpoint = time.monotonic()
+                    if self.stop_signal is not None:
+                        raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
             if on_iteration is not None:
                 on_iteration(row)
         if self.run_dir is not None:
@@ -151,9 +199,9 @@ class Trainer:
         }
 
     # ------------------------------------------------------------------------- checkpoint
-    def checkpoint(self, wall: float) -> None:
+    def checkpoint(self, wall: float, partial: dict[str, Any] | None = None) -> None:
         state = {
-            "run_id": self.cfg.run_id(), "rows": self.rows, "wall": wall,
+            "run_id": self.cfg.run_id(), "rows": self.rows, "wall": wall, "partial": partial,
             "env_steps_total": self.env_steps_total,
             "sac": self.sac.state_dict() if self.sac else None, "method": self.method.state_dict(),
             "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
@@ -163,15 +211,29 @@ class Trainer:
         atomic_torch_save(state, self.run_dir / CHECKPOINT)
 
     def resume(self) -> bool:
+        """Load run_dir's checkpoint if there is one. An unreadable one is kept aside (named in
+        `self.notes`, which `runs.execute` logs) and the run starts over: a damaged file never
+        fails a run forever. `weights_only=True`: a results folder cannot run code."""
         path = None if self.run_dir is None else self.run_dir / CHECKPOINT
         if path is None or not path.exists():
             return False
-        state = torch.load(path, map_location=self.device, weights_only=False)
+        try:
+            state = torch.load(path, map_location=self.device, weights_only=True)
+            if not isinstance(state, dict) or not {"rows", "buffer", "rng"} <= set(state):
+                raise ValueError("not a soar checkpoint")
+        except Exception as e:  # noqa: BLE001 (truncated zip, pickle error, foreign file...)
+            aside = path.with_name(f"{CHECKPOINT}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
+            path.replace(aside)
+            self.notes.append(f"checkpoint {path} is unreadable ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0][:200] if str(e) else ''}); kept as "
+                              f"{aside.name}, starting over")
+            return False
         rows = state.get("rows") or [{}]  # checkpoints from before "run_id" was stored
         if state.get("run_id", rows[-1].get("run_id")) != self.cfg.run_id():
             raise SoarError(f"checkpoint {path} belongs to another configuration; remove it or "
                             f"use another folder")
         self.rows, self.env_steps_total = state["rows"], state["env_steps_total"]
+        self.partial = state.get("partial")
         self.wall_before = state["wall"]
         if self.sac is not None:
             self.sac.load_state_dict(state["sac"])

@@ -6,6 +6,7 @@ file and a reader (the progress display, `soar status`, `soar report`) never see
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import time
@@ -50,9 +51,41 @@ def write_status(run_dir: Path, state: str, **extra: Any) -> None:
     atomic_write_text(run_dir / STATUS, json.dumps({"state": state, "time": time.time(), **extra}))
 
 
-def read_status(run_dir: Path) -> dict[str, Any]:
-    p = run_dir / STATUS
+def read_json_object(path: Path) -> dict[str, Any] | None:
+    """A JSON object from path; None when it is missing, unreadable, or not an object."""
     try:
-        return json.loads(p.read_text()) if p.exists() else {"state": "pending"}
-    except (json.JSONDecodeError, OSError):
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def read_status(run_dir: Path) -> dict[str, Any]:
+    """status.json; {"state": "pending"} when absent, {"state": "unknown"} when damaged (invalid
+    JSON, not an object, no string state): never trusted, never an exception."""
+    p = run_dir / STATUS
+    if not p.exists():
+        return {"state": "pending"}
+    st = read_json_object(p)
+    if st is None or not isinstance(st.get("state"), str):
         return {"state": "unknown"}
+    return st
+
+
+def curve_complete(run_dir: Path, steps: int) -> bool:
+    """The curve is readable, has the required columns and its last row reaches `steps`."""
+    df = read_curve(run_dir)
+    if df is None or df.empty or not set(REQUIRED_COLUMNS) <= set(df.columns):
+        return False
+    last = pd.to_numeric(df["step"], errors="coerce").max()
+    return bool(last == last and int(last) >= steps)
+
+
+def clean_temp_files(run_dir: Path) -> int:
+    """Remove leftovers of interrupted atomic writes (`.name.XXXX.tmp`); returns how many."""
+    n = 0
+    for p in run_dir.glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+            n += 1
+    return n

@@ -2,21 +2,39 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import math
+import os
+import signal
+import threading
 import time
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError
-from soar_core.experts import DEFAULT_ROOT, fingerprint, load_expert
-from soar_core.loop import Trainer
+from soar_core.experts import DEFAULT_ROOT, dataset_dir, fingerprint, load_expert
+from soar_core.loop import Interrupted, Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
-from soar_core.results import CONFIG, LOG, atomic_write_text, read_status, write_status
+from soar_core.results import (
+    CONFIG,
+    LOG,
+    atomic_write_text,
+    clean_temp_files,
+    curve_complete,
+    read_curve,
+    read_json_object,
+    read_status,
+    write_status,
+)
 from soar_core.sac import SACConfig
+
+MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not an ensemble
 
 
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
@@ -51,8 +69,10 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
     for name, value in (("steps", steps), ("experts", experts), ("critics", sac.critics)):
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be positive, got {value}")
-    if sac.clip < 0:
-        raise UsageError(f"--clip must be >= 0, got {sac.clip}")
+    if not math.isfinite(sac.clip) or sac.clip < 0:
+        raise UsageError(f"--clip must be a finite number >= 0, got {sac.clip}")
+    if sac.critics > MAX_CRITICS:
+        raise UsageError(f"--critics must be at most {MAX_CRITICS}, got {sac.critics}")
     return RunConfig(env=env, algo=a.name, base_algo=a.method.name, soar=a.soar, seed=seed,
                      steps=steps or info.default_steps, experts=experts,
                      expert_data=fingerprint(env, expert_root) if a.method.needs_expert else "",
@@ -70,8 +90,48 @@ def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> bool:
     return True
 
 
-def is_done(run_dir: Path) -> bool:
-    return read_status(run_dir).get("state") == "done"
+def _budget(run_dir: Path, cfg: RunConfig | None) -> tuple[int | None, str | None]:
+    """(steps, run id) the run's folder must reach: from its config, else config.json."""
+    if cfg is not None:
+        return cfg.steps, cfg.run_id()
+    saved = read_json_object(run_dir / CONFIG)
+    steps = saved.get("steps") if saved else None
+    return (steps if isinstance(steps, int) else None), None
+
+
+def verify_expert_data(cfg: RunConfig, expert_root: Path) -> None:
+    """The demonstrations on disk are the ones the run id names (their content hash), or the run
+    is refused: data re-collected while a sweep was queued must never train under the old id."""
+    if not cfg.expert_data:
+        return
+    now = fingerprint(cfg.env, expert_root)
+    if now != cfg.expert_data:
+        where = dataset_dir(cfg.env, expert_root) / "demos.npz"
+        what = f"now {now}" if now else "now missing"
+        raise SoarError(f"the expert data {where} changed since this run was planned (hash "
+                        f"{cfg.expert_data} in its config, {what}); re-run `soar run` to plan runs "
+                        f"on the data there now")
+
+
+def is_done(run_dir: Path, cfg: RunConfig | None = None) -> bool:
+    """Done means: status.json says so, and the curve is readable, is this configuration's (its
+    run_id) and reaches the budget. A damaged (unreadable) status.json is decided from the curve:
+    a complete curve of this configuration is kept and the status repaired, never retrained."""
+    state = read_status(run_dir).get("state")
+    if state not in ("done", "unknown"):
+        return False
+    steps, run_id = _budget(run_dir, cfg)
+    if steps is None or not curve_complete(run_dir, steps):
+        return False
+    curve = read_curve(run_dir)
+    if run_id is not None and "run_id" in curve and not (curve["run_id"] == run_id).all():
+        return False
+    if state == "unknown":
+        with contextlib.suppress(OSError):
+            write_status(run_dir, "done", rows=len(curve), repaired=True)
+            log_event(run_dir, "status.json was unreadable; the curve is complete, so the run "
+                               "counts as done (status repaired)")
+    return True
 
 
 def log_event(run_dir: Path, message: str) -> None:
@@ -80,8 +140,87 @@ def log_event(run_dir: Path, message: str) -> None:
         f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
 
 
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+
+
+@contextlib.contextmanager
+def deferred_stop_signals(trainer: Trainer) -> Iterator[dict[int, Any]]:
+    """While the block runs, SIGTERM / SIGINT / SIGUSR1 / SIGUSR2 only ask the trainer to stop:
+    it checkpoints at the next safe point (between two env steps, or at the iteration's end) and
+    raises `Interrupted`. Yields the handlers that were there before (submitit's requeue handler
+    among them), for the caller to hand the signal on to once the state is safe."""
+    if threading.current_thread() is not threading.main_thread():
+        yield {}
+        return
+
+    def ask_to_stop(signum: int, frame: Any) -> None:
+        trainer.stop_signal = signum
+
+    previous = {s: signal.signal(s, ask_to_stop) for s in STOP_SIGNALS}
+    try:
+        yield previous
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def stop_when_orphaned(trainer: Trainer, owner: tuple[int, float | None] | None,
+                       every_s: float = 2.0) -> Iterator[None]:
+    """Local runs belong to the `soar run` that started them: when it is gone (killed), the run
+    checkpoints at the next safe point and stops, and the next `soar run` resumes it."""
+    if owner is None:
+        yield
+        return
+    pid, started = owner
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(every_s):
+            if not _process_is(pid, started):
+                trainer.stop_reason = f"the `soar run` that started it (pid {pid}) is gone"
+                trainer.stop_signal = signal.SIGTERM
+                return
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        done.set()
+
+
+def proc_start(pid: int) -> float | None:
+    """When process pid started (epoch seconds), from /proc; None where /proc cannot say;
+    -1 for a zombie (dead, not yet reaped: a container's init may never reap it)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        if fields[0] in ("Z", "X"):
+            return -1.0
+        boot = next(float(ln.split()[1]) for ln in Path("/proc/stat").read_text().splitlines()
+                    if ln.startswith("btime"))
+        return boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def _process_is(pid: int, started: float | None) -> bool:
+    """pid is alive and is the process that started at `started` (not a recycled pid)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    now = proc_start(pid)
+    if now == -1.0:
+        return False
+    return started is None or now is None or abs(now - started) < 2.0
+
+
 def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT),
-            info: dict[str, Any] | None = None) -> str:
+            info: dict[str, Any] | None = None,
+            owner: tuple[int, float | None] | None = None) -> str:
     """Run one configuration into run_dir (resuming a checkpoint there). Picklable for workers.
 
     Returns the final state; failures are recorded in status.json and log.txt, not raised, so
@@ -96,16 +235,36 @@ def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAU
     where = f" ({where})" if where else ""
     atomic_write_text(d / CONFIG, json.dumps(cfg.to_dict(), indent=2, default=str))
     write_status(d, "running", **info)
+    clean_temp_files(d)
+    previous: dict[int, Any] = {}
     try:
+        verify_expert_data(cfg, Path(expert_root))
         trainer = Trainer(cfg, d, Path(expert_root))
-        if trainer.rows:  # a checkpoint was found: the curve goes on from its last row
+        for note in trainer.notes:
+            log_event(d, note)
+        if trainer.rows or trainer.partial:  # a checkpoint was found: the curve goes on
             info["resumed_from"] = len(trainer.rows)
             write_status(d, "running", **info)
+            inside = (f", step {trainer.partial['steps_done']} of iteration "
+                      f"{trainer.partial['iteration'] + 1}" if trainer.partial else "")
             log_event(d, f"resumed from checkpoint at iteration {len(trainer.rows)}"
-                         f"/{cfg.iterations}{where}")
+                         f"/{cfg.iterations}{inside}{where}")
         else:
             log_event(d, f"started: {cfg.iterations} iterations{where}")
-        df = trainer.run()
+        with deferred_stop_signals(trainer) as previous, stop_when_orphaned(trainer, owner):
+            df = trainer.run()
+    except Interrupted as e:  # checkpointed; resumable by the next `soar run` or the requeue
+        name = signal.Signals(e.signum).name
+        why = trainer.stop_reason or f"{name} received"
+        log_event(d, f"{why}: checkpointed at {e.where}; the same `soar run` (or the "
+                     f"requeued job) resumes from there")
+        write_status(d, "pending", interrupted=name, **info)
+        if e.signum == signal.SIGINT:
+            raise KeyboardInterrupt from None
+        handler = previous.get(e.signum)
+        if callable(handler):  # e.g. submitit's: requeue the job and exit
+            handler(e.signum, None)
+        return "interrupted"
     except Exception as e:  # recorded for the outcome table; the sweep goes on
         log_event(d, "failed:\n" + traceback.format_exc())
         msg = str(e) if isinstance(e, SoarError) else f"{type(e).__name__}: {e}"

@@ -389,3 +389,14 @@ def test_csil_reward_is_frozen_through_real_loop_iterations() -> None:
     assert len(df) == 2 and df["step"].iloc[-1] == 400
     with torch.no_grad():
         assert torch.equal(trainer.method.reward(s, a, s), before)
+
+
+def test_tabular_geometric_default_one_critic_sticks_two_min_critics_fix_it() -> None:
+    """Under the default (geometric) trajectories, over 200 seeds 7 single critics end on a wrong
+    action (README); seeds 49 and 62 are two of them, and two critics combined by min fix both."""
+    expert = 74.6269
+    one = run_tabular(TabularConfig(optimism="mean-std"), 1, [49, 62])
+    two = run_tabular(TabularConfig(optimism="min"), 2, [49, 62])
+    last = one["iteration"].max()
+    assert (one[one["iteration"] == last]["det_return"] < 0.99 * expert).all()
+    assert (two[two["iteration"] == last]["det_return"] >= 0.99 * expert).all()

@@ -275,13 +275,16 @@ def test_outcome_and_status_read_files_only(tmp_path):
     for j in jobs:
         j.run_dir.mkdir(parents=True)
         (j.run_dir / "config.json").write_text(json.dumps(j.cfg.to_dict()))
-    pd.DataFrame({"step": [200], "det_return": [-900.0], "iteration": [1]}).to_parquet(
+    c = jobs[0].cfg
+    pd.DataFrame({"env": c.env, "algo": c.algo, "seed": c.seed, "step": [200, 400],
+                  "det_return": [-950.0, -900.0], "iteration": [1, 2]}).to_parquet(
         jobs[0].run_dir / "curve.parquet")
     write_status(jobs[0].run_dir, "done")
     write_status(jobs[1].run_dir, "failed", error="boom", log="/x/log.txt")
     res = runner.invoke(app, ["status", str(tmp_path)])
-    assert res.exit_code == 0, res.output
+    assert res.exit_code == 1, res.output  # a failed run makes `soar status` exit non-zero
     assert "done 1 / running 0 / failed 1 / pending 1" in res.output
+    assert "1 of 3 run(s) failed" in res.output
     assert "boom  log: /x/log.txt" in res.output and "-900.0" in res.output
     res = runner.invoke(app, ["status", str(tmp_path / "nope")])
     assert res.exit_code == 1 and "no results folder" in res.output
