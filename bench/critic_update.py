@@ -6,7 +6,10 @@ what the training loop does: sampling L + 1 minibatches from the buffer and rela
 critics' batches with a learned reward. All variants are timed in this one run, so the ratios
 are comparable even on a busy machine. Ends with the line interface.md defines.
 
-    python bench/critic_update.py [--seconds 5]
+    python bench/critic_update.py [--seconds 5] [--precision fp32|bf16]
+
+With `--precision bf16` the batched variants are timed in fp32 and in bf16 in the same run
+(the ratio is the point), and the last line gives the bf16 rates.
 """
 
 from __future__ import annotations
@@ -98,13 +101,16 @@ def rate(agent, seconds: float) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     args = p.parse_args()
     torch.set_num_threads(1)
+    torch.set_flush_denormal(True)  # as the Trainer does
     cpu = torch.device("cpu")
 
-    def batched(L: int) -> SAC:
+    def batched(L: int, precision: str = "fp32") -> SAC:
         torch.manual_seed(0)
-        return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), SACConfig(critics=L, clip=5.0), cpu)
+        return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT),
+                   SACConfig(critics=L, clip=5.0, precision=precision), cpu)
 
     l1 = rate(batched(1), args.seconds)
     l4 = rate(batched(4), args.seconds)
@@ -113,6 +119,12 @@ def main() -> None:
     print(f"batched L=1      {l1:8.1f} updates/s")
     print(f"batched L=4      {l4:8.1f} updates/s   (L4/L1 time ratio {l1 / l4:.2f})")
     print(f"per-pair loop L=4{loop4:8.1f} updates/s   (loop/batched time ratio {l4 / loop4:.2f})")
+    if args.precision == "bf16":
+        b1, b4 = rate(batched(1, "bf16"), args.seconds), rate(batched(4, "bf16"), args.seconds)
+        print(f"bf16 L=1         {b1:8.1f} updates/s   (bf16/fp32 rate {b1 / l1:.2f})")
+        print(f"bf16 L=4         {b4:8.1f} updates/s   (bf16/fp32 rate {b4 / l4:.2f})")
+        print(f"fp32 updates/s L1={l1:.1f} L4={l4:.1f}")
+        l1, l4 = b1, b4
     print(f"updates/s L1={l1:.1f} L4={l4:.1f} L4_loop={loop4:.1f}")
 
 

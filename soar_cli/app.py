@@ -126,6 +126,8 @@ def run(
         help="what the critics train on: learned (r_theta, the method) | env (the stored env "
              "reward, as the paper's public code does); list = grid axis. SQIL, GAIL and BC: "
              "learned only")] = "learned",
+    precision: Annotated[str, typer.Option(
+        help="fp32 | bf16 (hidden-layer matmuls in bfloat16; list = grid axis)")] = "fp32",
     backend: Annotated[str, typer.Option(
         help="local (processes on this machine) | slurm (one job array) | debug (in-process)")
     ] = "local",
@@ -202,7 +204,8 @@ def run(
                        positive(parse_list(experts, int, "experts"), "experts"),
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
-                       out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"))
+                       out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
+                       parse_list(precision, str, "precision"))
     if dry_run:
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
         for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",

@@ -55,7 +55,8 @@ class Job:
 def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int | None,
                 experts: list[int], critics: list[int] | None, clips: list[float] | None,
                 out: Path, device: str = "auto", expert_root: Path = Path("expert_data"),
-                critic_rewards: list[str] | None = None) -> list[Job]:
+                critic_rewards: list[str] | None = None,
+                precisions: list[str] | None = None) -> list[Job]:
     """Every grid point once; the L and sigma axes multiply +soar methods only, the
     critic-reward axis the methods it applies to (others run `learned` only; asking only for
     `env` on such a method is an error)."""
@@ -65,11 +66,12 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
         a = parse_algo(algo)
         rewards = critic_rewards if a.method.env_critics_apply or critic_rewards == ["env"] \
             else ["learned"]
-        for env, seed, n_exp, reward in itertools.product(envs, seeds, experts, rewards):
+        for env, seed, n_exp, reward, precision in itertools.product(
+                envs, seeds, experts, rewards, precisions or ["fp32"]):
             for L in (critics or [None]) if a.soar else [None]:
                 for clip in (clips or [None]) if a.soar else [None]:
                     cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device, expert_root,
-                                  reward)
+                                  reward, precision)
                     jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname()))
     return list(jobs.values())
 

@@ -67,6 +67,10 @@ class Trainer:
         train_ss, eval_ss = np.random.SeedSequence(cfg.seed).spawn(2)
         self.rng, self.eval_rng = np.random.default_rng(train_ss), np.random.default_rng(eval_ss)
         self.device = select_device(cfg.device)
+        # Adam's second moments of rarely-active weights decay into subnormal floats, which
+        # x86 CPUs process ~50x slower (Adam's step went from 0.1 to 0.6 ms in a Hopper run);
+        # flushing them to zero changes nothing measurable (they are < 1.2e-38 against eps 1e-8)
+        torch.set_flush_denormal(True)
         self.env = make_env(cfg.env)
         self.low, self.high = action_bounds(self.env)
         n_envs = max(cfg.loop.rollouts, cfg.loop.eval_episodes)
@@ -135,6 +139,11 @@ class Trainer:
         """The learner's policy: SAC's actor, or the method's own (BC trains no SAC)."""
         return (self.sac or self.method).act(obs, deterministic)
 
+    def evaluate(self) -> tuple[Episodes, Episodes]:
+        """The paper's evaluation on the true reward: deterministic, then stochastic episodes."""
+        n = self.cfg.loop.eval_episodes
+        return self.episodes(n, True, self.eval_rng), self.episodes(n, False, self.eval_rng)
+
     def episodes(self, n: int, deterministic: bool, rng: np.random.Generator) -> Episodes:
         return run_episodes(self.envs[:n], lambda o: self.act(o, deterministic), _seeds(rng, n),
                             self.cfg.loop.horizon)
@@ -158,8 +167,7 @@ class Trainer:
                 agent = self.episodes(cfg.loop.rollouts, False, self.rng)
                 self.env_steps_total += agent.steps
                 diag |= self.method.update(agent)
-            det = self.episodes(cfg.loop.eval_episodes, True, self.eval_rng)
-            sto = self.episodes(cfg.loop.eval_episodes, False, self.eval_rng)
+            det, sto = self.evaluate()
             bad = sorted(k for k, v in diag.items() if not math.isfinite(v))
             if bad:  # stop, keep the rows before it, never count as done
                 raise Diverged(f"diverged at iteration {it + 1}: {', '.join(bad)} "
@@ -188,7 +196,8 @@ class Trainer:
         return {
             "env": cfg.env, "algo": cfg.algo, "base_algo": cfg.base_algo, "soar": cfg.soar,
             "critics": cfg.sac.critics, "clip": float(cfg.sac.clip), "seed": cfg.seed,
-            "experts": cfg.experts, "critic_reward": cfg.critic_reward, "run_id": cfg.run_id(),
+            "experts": cfg.experts, "critic_reward": cfg.critic_reward,
+            "precision": cfg.sac.precision, "run_id": cfg.run_id(),
             "iteration": it + 1,
             "step": min((it + 1) * cfg.loop.iteration_steps, cfg.steps),
             "env_steps_total": self.env_steps_total,

@@ -25,6 +25,49 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, act: type[nn.Module] =
     return nn.Sequential(*layers)
 
 
+def flatten_parameters(module: nn.Module) -> nn.Parameter:
+    """Re-home every parameter of `module` in one contiguous tensor, returned as a Parameter
+    (the module's own parameters become views of it): an optimiser step or a Polyak average is
+    then one fused op over one tensor instead of one per layer. Call after `.to(device)`."""
+    named = list(module.named_parameters())
+    flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for _, p in named]))
+    offset = 0
+    for name, p in named:
+        *path, attr = name.split(".")
+        owner = module.get_submodule(".".join(path)) if path else module
+        view = nn.Parameter(flat.data[offset:offset + p.numel()].view_as(p),
+                            requires_grad=p.requires_grad)
+        if isinstance(owner, nn.ParameterList):
+            owner[int(attr)] = view
+        else:
+            setattr(owner, attr, view)
+        offset += p.numel()
+    return flat
+
+
+def grad_views(module: nn.Module, flat: torch.Tensor) -> list[torch.Tensor]:
+    """Views of `flat` (a gradient buffer the size of the module's parameters) shaped like each
+    parameter, in `module.parameters()` order: hand-written backward passes write into them."""
+    out, offset = [], 0
+    for p in module.parameters():
+        out.append(flat[offset:offset + p.numel()].view_as(p))
+        offset += p.numel()
+    return out
+
+
+def _bf16(x: torch.Tensor) -> torch.Tensor:
+    return x if x.dtype == torch.bfloat16 else x.bfloat16()
+
+
+def _f32(x: torch.Tensor) -> torch.Tensor:
+    return x if x.dtype == torch.float32 else x.float()
+
+
+def relu_backward(d: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    """d where the ReLU's output h is positive, else 0 (autograd's own kernel for it)."""
+    return torch.ops.aten.threshold_backward(d, h, 0.0)
+
+
 class EnsembleMLP(nn.Module):
     """M independent MLPs with stacked weights; input [M, B, in] -> output [M, B, out].
 
@@ -53,6 +96,52 @@ class EnsembleMLP(nn.Module):
             if i < n - 1:
                 x = F.relu(x)
         return x
+
+    # Hand-written passes for SAC's hot loop (no autograd graph; `tests/test_speed.py` checks
+    # them against autograd). `low`: bf16 copies of the parameters (in `parameters()` order);
+    # with it the hidden layers run in bfloat16 (activations too), the output layer in fp32.
+    def forward_cached(self, x: torch.Tensor, low: list[torch.Tensor] | None = None
+                       ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Output [M, B, out] and the input of every layer (post-ReLU), for `backward_cached`."""
+        n, inputs = len(self.weights), []
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if i == n - 1:
+                x = _f32(x)
+                inputs.append(x)
+                x = torch.baddbmm(b, x, w)
+                continue
+            inputs.append(x)
+            if low is not None:
+                x = torch.baddbmm(low[n + i], _bf16(x), low[i]).relu_()
+            else:
+                x = torch.baddbmm(b, x, w).relu_()
+        return x, inputs
+
+    def backward_cached(self, inputs: list[torch.Tensor], d: torch.Tensor,
+                        grads: list[torch.Tensor] | None, low: list[torch.Tensor] | None = None,
+                        need_input: bool = True) -> torch.Tensor | None:
+        """Backpropagate d = dL/dout [M, B, out]; writes dL/dW, dL/db into `grads` (views laid
+        out like `parameters()`: weights then biases) unless None; returns dL/dinput (None
+        without `need_input`)."""
+        n = len(self.weights)
+        for i in reversed(range(n)):
+            h = inputs[i]
+            if i == n - 1 or low is None:
+                h, w = _f32(h), self.weights[i]
+            else:
+                h, d, w = _bf16(h), _bf16(d), low[i]
+            if grads is not None and d.dtype == torch.float32:
+                torch.bmm(h.transpose(1, 2), d, out=grads[i])
+                torch.sum(d, 1, keepdim=True, out=grads[n + i])
+            elif grads is not None:  # bf16 product, fp32 gradient
+                grads[i].copy_(torch.bmm(h.transpose(1, 2), d))
+                grads[n + i].copy_(d.sum(1, keepdim=True, dtype=torch.float32))
+            if i == 0 and not need_input:
+                return None
+            d = torch.bmm(d, w.detach().transpose(1, 2))
+            if i > 0:
+                d = relu_backward(d, inputs[i] if d.dtype == inputs[i].dtype else h)
+        return _f32(d)
 
 
 class TanhGaussianActor(nn.Module):
@@ -88,11 +177,58 @@ class TanhGaussianActor(nn.Module):
         logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
         return torch.tanh(u) * self.scale + self.bias, logp
 
+    @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
-        if deterministic:
-            mean, _ = self._dist(obs)
-            return torch.tanh(mean) * self.scale + self.bias
-        return self.sample(obs)[0]
+        """The squashed mean, or a sample (the same draws as `sample`), on obs [B, d]; the lean
+        path, called once per env step."""
+        raw, _ = self.forward_cached(obs)
+        mean, log_std = raw.chunk(2, dim=-1)
+        if not deterministic:
+            mean = mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * torch.randn_like(mean)
+        return torch.tanh(mean) * self.scale + self.bias
+
+    # Hand-written passes for SAC's hot loop, on 2-D obs [B, d] (see EnsembleMLP).
+    def linears(self) -> list[nn.Linear]:
+        return [m for m in self.trunk if isinstance(m, nn.Linear)] + [self.head]
+
+    def forward_cached(self, obs: torch.Tensor, low: list[torch.Tensor] | None = None
+                       ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The head's raw output [B, 2 act] (mean, unclamped log-std) and each layer's input;
+        `low`: bf16 copies of the parameters (hidden layers in bf16, the head in fp32)."""
+        layers, inputs, x = self.linears(), [], obs
+        for i, lin in enumerate(layers):
+            if i == len(layers) - 1:
+                x = _f32(x)
+                inputs.append(x)
+                x = torch.addmm(lin.bias, x, lin.weight.t())
+                continue
+            inputs.append(x)
+            if low is not None:
+                x = torch.addmm(low[2 * i + 1], _bf16(x), low[2 * i].t()).relu_()
+            else:
+                x = torch.addmm(lin.bias, x, lin.weight.t()).relu_()
+        return x, inputs
+
+    def backward_cached(self, inputs: list[torch.Tensor], d: torch.Tensor,
+                        grads: list[torch.Tensor], low: list[torch.Tensor] | None = None) -> None:
+        """Backpropagate d = dL/d(raw head output) into `grads` (views laid out like
+        `parameters()`: trunk layers' weight and bias, then the head's)."""
+        layers = self.linears()
+        for i in reversed(range(len(layers))):
+            h = inputs[i]
+            if i == len(layers) - 1 or low is None:
+                h, w = _f32(h), layers[i].weight
+            else:
+                h, d, w = _bf16(h), _bf16(d), low[2 * i]
+            if d.dtype == torch.float32:
+                torch.mm(d.t(), h, out=grads[2 * i])
+                torch.sum(d, 0, out=grads[2 * i + 1])
+            else:  # bf16 product, fp32 gradient
+                grads[2 * i].copy_(torch.mm(d.t(), h))
+                grads[2 * i + 1].copy_(d.sum(0, dtype=torch.float32))
+            if i > 0:
+                d = torch.mm(d, w.detach())
+                d = relu_backward(d, inputs[i] if d.dtype == inputs[i].dtype else h)
 
 
 def reward_mlp(in_dim: int, hidden: Sequence[int]) -> nn.Sequential:

@@ -35,9 +35,9 @@ KNOWN_BASES = (
 # Columns that tell runs of one algo apart (grid axes of a sweep) and their short labels.
 # Numeric ones are coerced to numbers; "experts" is the number of expert trajectories.
 CONFIG_AXES = (("critics", "L"), ("clip", "σ"), ("optimism", "opt"), ("trajectory", "traj"),
-               ("experts", "experts"), ("critic_reward", "critic reward"))
+               ("experts", "experts"), ("critic_reward", "critic reward"), ("precision", "prec"))
 NUMERIC_AXES = ("critics", "clip", "experts")
-PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward")  # an X+soar / X pair agrees on these
+PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward", "precision")  # X+soar / X agree
 ENV_REWARD_TAG = " [env-reward critics]"  # the paper-code mode, named in every label that has it
 
 

@@ -32,7 +32,7 @@ from soar_core.results import (
     read_status,
     write_status,
 )
-from soar_core.sac import SACConfig
+from soar_core.sac import PRECISIONS, SACConfig
 
 MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not an ensemble
 
@@ -40,7 +40,7 @@ MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not a
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
             critics: int | None = None, clip: float | None = None,
             device: str = "auto", expert_root: Path = DEFAULT_ROOT,
-            critic_reward: str = "learned") -> RunConfig:
+            critic_reward: str = "learned", precision: str = "fp32") -> RunConfig:
     """Presets of the env and the method, then the explicit grid values on top.
 
     Without `critics`/`clip`, a +soar method uses L = 4 and its per-env sigma; a base method is
@@ -56,13 +56,15 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
                          f"{a.method.env_critics_refusal}")
     if not a.method.imitation:  # RL on the true reward (expert training)
         critic_reward = "env"
+    if precision not in PRECISIONS:
+        raise UsageError(f"--precision must be one of {', '.join(PRECISIONS)}, got '{precision}'")
     info = env_info(env)
     preset = env_preset(env)
     loop = LoopConfig(**{"horizon": info.horizon, **preset.get("loop", {})})
     method_fields = {f.name for f in dataclasses.fields(a.method.Config)}
     method_cfg = {k: v for k, v in preset.get("method", {}).items() if k in method_fields}
     method_cfg = dataclasses.asdict(a.method.Config(**method_cfg))
-    sac = SACConfig(**{**preset.get("sac", {}), **a.method.sac_overrides})
+    sac = SACConfig(**{**preset.get("sac", {}), **a.method.sac_overrides}, precision=precision)
     if a.soar:
         sac.critics = SOAR_CRITICS if critics is None else critics
         sac.clip = a.method.clip_for(env) if clip is None else clip

@@ -8,12 +8,21 @@ With L = 1 the bonus vanishes and this is plain twin-critic SAC.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
+from torch.nn import functional as F
 
 from soar_core.buffer import Batch
-from soar_core.networks import EnsembleMLP, TanhGaussianActor
+from soar_core.networks import (
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    EnsembleMLP,
+    TanhGaussianActor,
+    flatten_parameters,
+    grad_views,
+)
 
 
 @dataclass
@@ -32,6 +41,10 @@ class SACConfig:
     clip: float = 0.0  # sigma, the clip of the ensemble std in the actor's objective
     kappa: float = 1.0  # weight of the clipped std
     q_penalty: float = 0.0  # lambda of OPT-AIL's -lambda * mean(Q) critic term (0 elsewhere)
+    precision: str = "fp32"  # "bf16": hidden-layer matmuls in bfloat16 (weights, losses fp32)
+
+
+PRECISIONS = ("fp32", "bf16")
 
 
 def optimistic_value(q_min: torch.Tensor, kappa: float, clip: float) -> torch.Tensor:
@@ -45,6 +58,23 @@ def optimistic_value(q_min: torch.Tensor, kappa: float, clip: float) -> torch.Te
     return mean + kappa * q_min.std(0).clamp(0.0, clip)
 
 
+def adam_step(opt: torch.optim.Adam, param: torch.Tensor, grad: torch.Tensor) -> None:
+    """`opt.step()` for an Adam over the single tensor `param` with gradient `grad`: the same
+    fused kernel with the same state, called directly once the state exists (the optimiser's
+    Python bookkeeping costs more than the kernel at these sizes)."""
+    param.grad = grad
+    state = opt.state.get(param)
+    group = opt.param_groups[0]
+    if not state or not group["fused"] or group["amsgrad"] or group["weight_decay"]:
+        opt.step()  # first step (initialises the state) or a configuration we do not shortcut
+        return
+    state["step"].add_(1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_([param], [grad], [state["exp_avg"]], [state["exp_avg_sq"]], [],
+                       [state["step"]], amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2,
+                       weight_decay=0.0, eps=group["eps"], maximize=group["maximize"])
+
+
 class SAC:
     def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: SACConfig, device: torch.device):
         self.cfg, self.device = cfg, device
@@ -54,11 +84,21 @@ class SAC:
         self.target = EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
         self.target.load_state_dict(self.critic.state_dict())
         self.target.requires_grad_(False)
+        # each network's parameters live in one flat tensor: one fused Adam step, one lerp
+        self.actor_flat = flatten_parameters(self.actor)
+        self.critic_flat = flatten_parameters(self.critic)
+        self.target_flat = flatten_parameters(self.target).requires_grad_(False)
+        self.actor_grad, self.critic_grad = (torch.zeros_like(self.actor_flat),
+                                             torch.zeros_like(self.critic_flat))
+        self._actor_grads = grad_views(self.actor, self.actor_grad)
+        self._critic_grads = grad_views(self.critic, self.critic_grad)
         fused = device.type in ("cuda", "cpu")
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=fused)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=fused)
-        self._online = list(self.critic.parameters())
-        self._targets = list(self.target.parameters())
+        self.actor_opt = torch.optim.Adam([self.actor_flat], lr=cfg.actor_lr, fused=fused)
+        self.critic_opt = torch.optim.Adam([self.critic_flat], lr=cfg.critic_lr, fused=fused)
+        if cfg.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {cfg.precision!r}")
+        self.bf16 = cfg.precision == "bf16"
+        self._low_buffers: dict[int, tuple[torch.Tensor, list[torch.Tensor]]] = {}
 
     def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: EnsembleMLP | None = None,
                 detach: bool = False) -> torch.Tensor:
@@ -90,23 +130,99 @@ class SAC:
         return (self.cfg.alpha * logp - q_opt).mean(), std
 
     def update(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
-        """One SAC step. Returns diagnostics as tensors (no host sync in the hot path)."""
-        c_loss, q = self.critic_loss(batch)
-        self.critic_opt.zero_grad(set_to_none=True)
-        c_loss.backward()
-        self.critic_opt.step()
-
-        a_loss, q_std = self.actor_loss(actor_obs)
-        self.actor_opt.zero_grad(set_to_none=True)
-        a_loss.backward()
-        self.actor_opt.step()
-
+        """One SAC step: exactly `critic_loss` then `actor_loss` (the readable definitions
+        above), with gradients written by hand instead of by autograd, which on a CPU spends
+        more time building graphs than multiplying matrices at these sizes. `tests/test_speed.py`
+        checks every gradient against autograd. Returns diagnostics as tensors (no host sync)."""
         with torch.no_grad():
-            torch._foreach_lerp_(self._targets, self._online, 1.0 - self.cfg.polyak)
-        return {"critic_loss": c_loss.detach(), "actor_loss": a_loss.detach(),
-                "q_mean": q.detach().mean(), "q_std": q_std.detach()}
+            c_loss, q = self._critic_step(batch)
+            a_loss, q_std = self._actor_step(actor_obs)
+            self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
+        return {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean(), "q_std": q_std}
 
-    @torch.no_grad()
+    def _low(self, module: torch.nn.Module, flat: torch.Tensor) -> list[torch.Tensor] | None:
+        """bf16 copies of a network's parameters for the hidden layers (None in fp32): one
+        conversion of its flat tensor into a buffer kept for it, viewed per parameter."""
+        if not self.bf16:
+            return None
+        if id(flat) not in self._low_buffers:
+            buf = torch.empty_like(flat, dtype=torch.bfloat16)
+            self._low_buffers[id(flat)] = (buf, grad_views(module, buf))
+        buf, views = self._low_buffers[id(flat)]
+        buf.copy_(flat.detach())
+        return views
+
+    def _sample(self, obs: torch.Tensor, low: list[torch.Tensor] | None):
+        """`actor.sample` by hand on obs [N, d]: action, log-prob, and what backward needs."""
+        raw, inputs = self.actor.forward_cached(obs, low)
+        mean, log_std_raw = raw.chunk(2, dim=-1)
+        log_std = log_std_raw.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        std = log_std.exp()
+        eps = torch.randn_like(mean)
+        u = mean + std * eps
+        logp = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+        logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
+        t = torch.tanh(u)
+        act = t * self.actor.scale + self.actor.bias
+        return act, logp, (inputs, log_std_raw, std, eps, t)
+
+    def _critic_step(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg, L = self.cfg, self.L
+        B = batch.obs.shape[1]
+        next_obs = batch.next_obs.reshape(L * B, -1)
+        self._actor_low = self._low(self.actor, self.actor_flat)
+        next_act, next_logp, _ = self._sample(next_obs, self._actor_low)  # fresh a' per batch
+        x2 = torch.cat([next_obs, next_act], -1).view(L, B, -1).repeat_interleave(2, dim=0)
+        target_low = self._low(self.target, self.target_flat)
+        q_next = self.target.forward_cached(x2, target_low)[0].view(L, 2, B).min(1).values
+        y = batch.rew + cfg.gamma * (1.0 - batch.done) * (q_next - cfg.alpha * next_logp.view(L, B))
+        x = torch.cat([batch.obs, batch.act], -1).repeat_interleave(2, dim=0)  # [2L, B, d]
+        critic_low = self._low(self.critic, self.critic_flat)
+        q, inputs = self.critic.forward_cached(x, critic_low)
+        q = q.view(L, 2, B)
+        diff = q - y.unsqueeze(1)
+        loss = diff.pow(2).mean(-1).sum()
+        if cfg.q_penalty:
+            loss = loss - cfg.q_penalty * q.mean(-1).sum()
+        dq = (2.0 * diff - cfg.q_penalty) / B
+        self.critic.backward_cached(inputs, dq.view(2 * L, B, 1), self._critic_grads, critic_low,
+                                    need_input=False)
+        adam_step(self.critic_opt, self.critic_flat, self.critic_grad)
+        return loss, q
+
+    def _actor_step(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg, L = self.cfg, self.L
+        B, obs_dim = obs.shape
+        act, logp, (inputs, log_std_raw, std, eps, t) = self._sample(obs, self._actor_low)
+        x = torch.cat([obs, act], -1).expand(2 * L, B, -1)
+        critic_low = self._low(self.critic, self.critic_flat)  # the critics just stepped
+        q, critic_inputs = self.critic.forward_cached(x, critic_low)
+        q_min, which = q.view(L, 2, B).min(1)  # [L, B]
+        mean = q_min.mean(0)
+        dq_min = torch.full_like(q_min, 1.0 / L)  # dQ_opt / dq_min
+        q_opt, q_std = mean, torch.zeros((), device=obs.device)
+        if L > 1:
+            std_q = q_min.std(0)
+            q_std = std_q.mean()
+            if cfg.kappa != 0.0 and cfg.clip > 0.0:
+                q_opt = mean + cfg.kappa * std_q.clamp(0.0, cfg.clip)
+                inside = (std_q <= cfg.clip).to(q.dtype)  # where the clamp passes gradient
+                dq_min = dq_min + cfg.kappa * inside * (q_min - mean) / ((L - 1) * std_q)
+        loss = (cfg.alpha * logp - q_opt).mean()
+        # into the critics (frozen) to reach the action: the min routes to the chosen twin
+        dq = torch.zeros(L, 2, B, dtype=q.dtype, device=q.device)
+        dq.scatter_(1, which.unsqueeze(1), (-dq_min / B).unsqueeze(1))
+        dx = self.critic.backward_cached(critic_inputs, dq.view(2 * L, B, 1), None, critic_low)
+        d_act = dx[..., obs_dim:].sum(0)
+        # through tanh and the box, plus alpha * d logp: logp's tanh term has d/du = 2 tanh(u)
+        du = d_act * self.actor.scale * (1 - t * t) + (cfg.alpha / B) * 2 * t
+        d_log_std = (du * std * eps - cfg.alpha / B) * (
+            (log_std_raw >= LOG_STD_MIN) & (log_std_raw <= LOG_STD_MAX))
+        self.actor.backward_cached(inputs, torch.cat([du, d_log_std], -1), self._actor_grads,
+                                   self._actor_low)
+        adam_step(self.actor_opt, self.actor_flat, self.actor_grad)
+        return loss, q_std
+
     def act(self, obs, deterministic: bool):
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         return self.actor.act(o, deterministic).cpu().numpy()

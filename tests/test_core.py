@@ -62,8 +62,9 @@ def test_ensemble_shapes():
     obs, act = torch.randn(3, 9, OBS), torch.randn(3, 9, ACT)
     assert sac.q_pairs(obs, act).shape == (3, 2, 9)
     assert sac.q_pairs(obs, act, sac.target).shape == (3, 2, 9)
-    # one optimizer holds every critic; members are initialised differently
-    assert len(sac.critic_opt.param_groups[0]["params"]) == 6
+    # one optimizer holds every critic, as one flat tensor; members are initialised differently
+    assert len(sac.critic_opt.param_groups[0]["params"]) == 1
+    assert sac.critic_flat.numel() == sum(p.numel() for p in sac.critic.parameters())
     w = sac.critic.weights[0]
     assert not torch.allclose(w[0], w[1])
 
