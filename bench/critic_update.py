@@ -41,6 +41,13 @@ class LoopSAC:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=1e-3)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=1e-3)
 
+    def to(self, device: torch.device) -> LoopSAC:
+        for net in (self.actor, self.critics, self.targets):
+            net.to(device)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=1e-3)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=1e-3)
+        return self
+
     def update(self, batch: Batch, actor_obs: torch.Tensor) -> None:
         cfg = self.cfg
         loss = 0.0
@@ -70,15 +77,15 @@ class LoopSAC:
                 t.lerp_(p, 1 - cfg.polyak)
 
 
-def rate(agent, seconds: float) -> float:
+def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> float:
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    buf = ReplayBuffer(OBS, ACT, 50_000, torch.device("cpu"))
+    buf = ReplayBuffer(OBS, ACT, 50_000, device)
     n = 50_000
     buf.obs[:], buf.next_obs[:] = rng.normal(size=(2, n, OBS)).astype(np.float32)
     buf.act[:] = rng.uniform(-1, 1, (n, ACT))
     buf.size = n
-    reward = RewardNet(OBS, (64, 64))
+    reward = RewardNet(OBS, (64, 64)).to(device)
     L = agent.L
 
     def step() -> None:
@@ -86,15 +93,18 @@ def rate(agent, seconds: float) -> float:
         batch = buf.gather(idx[:L])
         with torch.no_grad():
             batch = batch._replace(rew=reward(batch.next_obs))
-        agent.update(batch, torch.from_numpy(buf.obs[idx[L]]))
+        agent.update(batch, torch.from_numpy(buf.obs[idx[L]]).to(device))
 
     for _ in range(30):  # warm-up
         step()
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    sync()
     count, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         for _ in range(10):
             step()
         count += 10
+        sync()
     return count / (time.perf_counter() - t0)
 
 
@@ -102,25 +112,28 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
     args = p.parse_args()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as the Trainer does
-    cpu = torch.device("cpu")
+    dev = torch.device(args.device)
 
     def batched(L: int, precision: str = "fp32") -> SAC:
         torch.manual_seed(0)
         return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT),
-                   SACConfig(critics=L, clip=5.0, precision=precision), cpu)
+                   SACConfig(critics=L, clip=5.0, precision=precision), dev)
 
-    l1 = rate(batched(1), args.seconds)
-    l4 = rate(batched(4), args.seconds)
-    loop4 = rate(LoopSAC(SACConfig(critics=4, clip=5.0)), args.seconds)
-    print(f"torch {torch.__version__}, 1 thread, batch {B}, hidden 256-256, {args.seconds:g}s each")
+    l1 = rate(batched(1), args.seconds, dev)
+    l4 = rate(batched(4), args.seconds, dev)
+    loop4 = rate(LoopSAC(SACConfig(critics=4, clip=5.0)).to(dev), args.seconds, dev)
+    print(f"torch {torch.__version__}, {args.device}, 1 thread, batch {B}, hidden 256-256, "
+          f"{args.seconds:g}s each")
     print(f"batched L=1      {l1:8.1f} updates/s")
     print(f"batched L=4      {l4:8.1f} updates/s   (L4/L1 time ratio {l1 / l4:.2f})")
     print(f"per-pair loop L=4{loop4:8.1f} updates/s   (loop/batched time ratio {l4 / loop4:.2f})")
     if args.precision == "bf16":
-        b1, b4 = rate(batched(1, "bf16"), args.seconds), rate(batched(4, "bf16"), args.seconds)
+        b1 = rate(batched(1, "bf16"), args.seconds, dev)
+        b4 = rate(batched(4, "bf16"), args.seconds, dev)
         print(f"bf16 L=1         {b1:8.1f} updates/s   (bf16/fp32 rate {b1 / l1:.2f})")
         print(f"bf16 L=4         {b4:8.1f} updates/s   (bf16/fp32 rate {b4 / l4:.2f})")
         print(f"fp32 updates/s L1={l1:.1f} L4={l4:.1f}")

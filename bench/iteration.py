@@ -20,8 +20,8 @@ from soar_core.loop import Trainer
 from soar_core.runs import resolve
 
 
-def one_iteration(algo: str, steps: int, precision: str) -> dict[str, float]:
-    cfg = resolve(algo, "Hopper-v5", 0, steps + 1000)
+def one_iteration(algo: str, steps: int, precision: str, device: str) -> dict[str, float]:
+    cfg = resolve(algo, "Hopper-v5", 0, steps + 1000, device=device)
     cfg.loop.iteration_steps = steps
     cfg.sac.precision = precision
     trainer = Trainer(cfg)
@@ -53,11 +53,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5000, help="policy-phase steps (the paper's 5000)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
     args = p.parse_args()
     torch.set_num_threads(1)
     share = {}
     for L, algo in ((1, "ml-irl"), (4, "ml-irl+soar")):
-        t = one_iteration(algo, args.steps, args.precision)
+        t = one_iteration(algo, args.steps, args.precision, args.device)
         other = t["total"] - t["updates"]
         share[L] = 100 * other / t["total"]
         print(f"L={L}: iteration {t['total']:.1f}s = SAC updates {t['updates']:.1f}s + "

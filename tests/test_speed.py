@@ -107,3 +107,28 @@ def test_flat_parameters_are_shared_views() -> None:
     assert all(torch.equal(p, q + 1) for p, q in zip(net.parameters(), before, strict=True))
     net.load_state_dict({k: torch.zeros_like(v) for k, v in net.state_dict().items()})
     assert flat.abs().sum() == 0
+
+
+@pytest.mark.cuda
+def test_hand_written_update_equals_autograd_on_cuda() -> None:
+    import os
+
+    if not torch.cuda.is_available():
+        if os.environ.get("SOAR_REQUIRE_CUDA") == "1":
+            pytest.fail("SOAR_REQUIRE_CUDA=1 but no CUDA device")
+        pytest.skip("no CUDA device")
+    dev = torch.device("cuda")
+    torch.manual_seed(0)
+    low, high = np.full(ACT, -1.0), np.full(ACT, 1.0)
+    cfg = SACConfig(hidden=(24, 24), critics=3, clip=0.5)
+    fast, ref = SAC(OBS, ACT, low, high, cfg, dev), SAC(OBS, ACT, low, high, cfg, dev)
+    ref.load_state_dict(fast.state_dict())
+    bt, obs = batch(3)
+    bt = Batch(*(x.to(dev) for x in bt))
+    obs = obs.to(dev)
+    torch.manual_seed(7)
+    fast.update(bt, obs)
+    torch.manual_seed(7)
+    c_loss, _ = ref.critic_loss(bt)
+    c_loss.backward()
+    torch.testing.assert_close(fast.critic_grad, flat_grad(ref.critic), rtol=1e-3, atol=1e-5)
