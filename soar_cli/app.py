@@ -411,6 +411,7 @@ def list_(
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
     from soar_core.config import env_preset
+    from soar_core.reference import reference_info
 
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
                 "soar": m.soar_applies, "clip_presets": m.clip_presets,
@@ -426,7 +427,8 @@ def list_(
         print(json.dumps({"algorithms": algorithm_names() + ["tabular", "tabular+soar"],
                           "methods": methods,
                           "environments": list(ENVIRONMENTS) + list(TABULAR_ENVS),
-                          "environment_info": envs, "experts": experts}, default=str))
+                          "environment_info": envs, "experts": experts,
+                          "references": reference_info()}, default=str))
         return
     t = Table(title="algorithms")
     for col in ("name", "reward", "+soar", "sigma presets", "critics on", "what"):
@@ -473,6 +475,11 @@ def report(
                                                      "random_return")] = None,
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
     n_boot: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
+    reference: Annotated[str | None, typer.Option(
+        help="paper (the paper's released curves, shipped) or a table in that format: drawn "
+             "beside ours, tables/vs_reference.csv; with no results, its own figures")] = None,
+    envs: Annotated[str | None, typer.Option(help="only these envs (comma-separated)")] = None,
+    algos: Annotated[str | None, typer.Option(help="only these algorithms")] = None,
 ) -> None:
     """Figures, tables and report.md from learning curves (`soar analyze` is the same)."""
     folder_option(out_dir, "out")
@@ -484,17 +491,19 @@ def report(
     at_most(n_boot, "n-boot")
     from soar_core.report import build_report, print_summary
 
-    paths = inputs or [Path("results")]
+    paths = inputs or ([] if reference else [Path("results")])
     missing = [str(p) for p in paths if not p.exists()]
     if missing:
         raise UsageError(f"no such results folder or table: {', '.join(missing)}")
     try:
-        summary = build_report(paths, out_dir, normalize, threshold, scores, expert_dir, n_boot)
+        summary = build_report(paths, out_dir, normalize, threshold, scores, expert_dir, n_boot,
+                               reference=reference, envs=parse_list(envs, str, "envs"),
+                               algos=parse_list(algos, str, "algos"))
     except ValueError as e:
         raise UsageError(str(e).splitlines()[0]) from None
     print_summary(summary, out)
     if summary.empty:
-        raise SoarError(f"nothing to report in {', '.join(map(str, paths))}")
+        raise SoarError(f"nothing to report in {', '.join(map(str, paths)) or reference}")
     out.print(f"report: {summary.report_md}")
 
 

@@ -40,12 +40,15 @@ import numpy as np
 import pandas as pd
 
 from soar_core import stats
+from soar_core.reference import LABEL as REFERENCE_LABEL
+from soar_core.reference import load_reference
 from soar_core.report_data import (
     COMPLETE_FRACTION,
     NORMALIZATIONS,
     TABULAR_ENV,
     _atomic_write_csv,
     _atomic_write_text,
+    _clean,
     _curve_matrix,
     _Data,
     _env_average_parts,
@@ -56,6 +59,12 @@ from soar_core.report_data import (
 )
 from soar_core.report_figures import _fmt_steps as _fmt_steps  # re-exported (tests use it)
 from soar_core.report_figures import draw_figures
+from soar_core.report_reference import (
+    paper_only_frame,
+    reference_curves,
+    sentences,
+    vs_reference_table,
+)
 
 __all__ = ["ReportSummary", "build_report", "load_results", "load_scores", "print_summary"]
 
@@ -584,9 +593,15 @@ def build_report(
     expert_dir: Path = Path("expert_data"),
     n_boot: int = 2000,
     seed: int = 0,
+    reference: str | Path | None = None,
+    envs: Sequence[str] | None = None,
+    algos: Sequence[str] | None = None,
 ) -> ReportSummary:
     """Write report.md, tables/*.csv and figures/*.{png,pdf} under ``out``.
 
+    `reference` (`paper` or a table in its format) draws the matching reference curve beside
+    each of ours and writes tables/vs_reference.csv; with no inputs, the reference's own runs
+    are reported (its main grid), normalised by its experts. `envs` / `algos` filter the rows.
     Raises ValueError (one line) for impossible options; bad or partial data never raises:
     it is described in report.md and in ``summary.warnings``.
     """
@@ -605,7 +620,18 @@ def build_report(
     out = Path(out)
     inputs = [Path(p) for p in inputs]
     out.mkdir(parents=True, exist_ok=True)
-    frame, warnings = load_results(inputs)
+    ref = load_reference(reference) if reference is not None else None
+    if not inputs and ref is not None:  # the reference's own figures, from its data alone
+        warnings: list[str] = []
+        frame = _clean(paper_only_frame(ref, list(envs or []), list(algos or [])), warnings)
+        expert_dir = out / ".no-expert-data"  # its experts, carried by the rows
+        ref = None
+    else:
+        frame, warnings = load_results(inputs)
+    if len(frame) and envs:
+        frame = frame[frame["env"].isin(list(envs))]
+    if len(frame) and algos:
+        frame = frame[frame["algo"].isin(list(algos))]
     scores, sources, score_warn = _resolve_scores(
         frame["env"].unique() if len(frame) else [], expert_dir, scores_file, frame
     )
@@ -645,13 +671,30 @@ def build_report(
         _atomic_write_csv(table, path)
         summary.tables[name] = path
 
-    figures = draw_figures(data, final, poi, abl, out / "figures", n_boot, seed, warnings)
+    refcurves = reference_curves(data, ref) if ref is not None else None
+    vs_lines: list[str] = []
+    if refcurves is not None:
+        vs = vs_reference_table(data, refcurves)
+        path = tables_dir / "vs_reference.csv"
+        _atomic_write_csv(vs, path)
+        summary.tables["vs_reference"] = path
+        tables["vs_reference"] = vs
+        vs_lines = sentences(vs) or ["No run here has a matching reference configuration."]
+    figures = draw_figures(data, final, poi, abl, out / "figures", n_boot, seed, warnings,
+                           refcurves)
 
     load_warnings = list(warnings)
     notes = _missing_notes(data, se, th)
     summary.report_md = _write_report_md(
         out, data, inputs, tables, figures, threshold, notes, load_warnings
     )
+    if vs_lines:
+        text = summary.report_md.read_text() + (
+            f"\n## Against the reference ({REFERENCE_LABEL})\n\nThe grey lines in the learning "
+            f"curves are the matching reference runs (mean +- std over their seeds), shifted onto "
+            f"soar's step axis; `tables/vs_reference.csv` compares them every 50k steps.\n\n"
+            + "\n".join(f"- {line}" for line in vs_lines) + "\n")
+        _atomic_write_text(summary.report_md, text)
     summary.figures = [p for ps in figures.values() for p in ps]
     summary.final_scores = final
     summary.sample_efficiency = se

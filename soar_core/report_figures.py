@@ -24,6 +24,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from soar_core import stats
+from soar_core.reference import LABEL as REFERENCE_LABEL
 from soar_core.report_data import (
     _FILE_MODE,
     TABULAR_ENV,
@@ -144,8 +145,11 @@ def _steps_axis(ax: Any) -> None:
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_fmt_steps))
 
 
-def _fig_learning_curves(data: _Data, out: Path) -> list[Path]:
-    """(a) one panel per env: raw seed-mean return with a 95% t band, n seeds in the legend."""
+def _fig_learning_curves(data: _Data, out: Path,
+                         refcurves: dict[tuple[str, str], pd.DataFrame] | None = None
+                         ) -> list[Path]:
+    """(a) one panel per env: raw seed-mean return with a 95% t band, n seeds in the legend;
+    with `refcurves`, the matching reference curve (mean +- std) beside each, in thin grey."""
     envs = data.envs(tabular=False)
     if not envs:
         return []
@@ -170,6 +174,13 @@ def _fig_learning_curves(data: _Data, out: Path) -> list[Path]:
             ax.fill_between(grid, lo, hi, color=st["color"], alpha=0.15, lw=0)
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
+            rc = (refcurves or {}).get((env, m))
+            if rc is not None and len(rc):
+                (rline,) = ax.plot(rc["step"], rc["mean"], color="0.45", lw=0.8, ls=st["linestyle"])
+                sd = rc["std"].fillna(0.0)
+                ax.fill_between(rc["step"], rc["mean"] - sd, rc["mean"] + sd, color="0.5",
+                                alpha=0.10, lw=0)
+                ref.setdefault(REFERENCE_LABEL, rline)
         if env in data.scores:
             e, r = data.scores[env]
             ref["expert"] = ax.axhline(e, color="0.35", ls=":", lw=0.9)
@@ -419,11 +430,12 @@ def draw_figures(
     n_boot: int,
     seed: int,
     warnings: list[str],
+    refcurves: dict[tuple[str, str], pd.DataFrame] | None = None,
 ) -> dict[str, list[Path]]:
     """Draw every figure the results allow into ``fig_dir``; report.md key -> saved paths."""
     figures: dict[str, list[Path]] = {}
     with matplotlib.rc_context(RC):
-        figures["learning_curves"] = _fig_learning_curves(data, fig_dir)
+        figures["learning_curves"] = _fig_learning_curves(data, fig_dir, refcurves)
         figures["average_normalized"] = _fig_average(data, fig_dir, n_boot, seed)
         figures["final_iqm"] = _fig_iqm(data, final, fig_dir)
         figures["probability_of_improvement"] = _fig_poi(data, poi, fig_dir)
