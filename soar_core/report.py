@@ -480,6 +480,11 @@ def _write_report_md(
             f"Interquartile mean of the {mode}-normalised final scores of all runs over envs "
             "with scores, with 95% stratified-bootstrap intervals (runs resampled within env).",
         ),
+        "performance_profile": (
+            "Performance profiles",
+            f"Fraction of runs (all envs with scores pooled) whose {mode}-normalised final score "
+            "exceeds tau, rliable's score distribution, with a 95% stratified-bootstrap band.",
+        ),
         "probability_of_improvement": (
             "Probability of improvement",
             "P(X+soar > X): chance that a random run of X+soar ends above a random run of X in "
@@ -685,6 +690,12 @@ def build_report(
 
     load_warnings = list(warnings)
     notes = _missing_notes(data, se, th)
+    counts = (data.runs_table.groupby(["env", "method"]).size() if len(data.runs_table)
+              else pd.Series(dtype=int))
+    few = [f"{e}/{m} ({n})" for (e, m), n in counts.items() if n < 3]
+    if few:
+        notes.append("fewer than 3 seeds, so their intervals are not meaningful: "
+                     + ", ".join(few))
     summary.report_md = _write_report_md(
         out, data, inputs, tables, figures, threshold, notes, load_warnings
     )

@@ -149,6 +149,7 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
     """
     warnings: list[str] = []
     frames: list[pd.DataFrame] = []
+    configs: dict[str, dict[str, Any]] = {}  # run_id -> flattened config.json
     for raw in inputs:
         p = Path(raw)
         if p.is_dir():
@@ -172,6 +173,9 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
             elif df is not None and len(df):
                 if f.name == "curve.parquet":
                     df["run_state"], df["run_budget"] = _run_meta(f)
+                    cfg = _read_config(f.parent / "config.json")
+                    if cfg and "run_id" in df.columns and len(df["run_id"].dropna()):
+                        configs[str(df["run_id"].dropna().iloc[0])] = cfg
                 frames.append(df)
     if not frames:
         return pd.DataFrame(columns=list(REQUIRED_COLUMNS)), warnings
@@ -181,10 +185,57 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
         for f in frames
     ]
     df = pd.concat(frames, ignore_index=True, sort=False)
-    return _clean(df, warnings), warnings
+    return _clean(df, warnings, configs), warnings
 
 
-def _clean(df: pd.DataFrame, warnings: list[str]) -> pd.DataFrame:
+def _read_config(path: Path) -> dict[str, Any] | None:
+    try:
+        obj = json.loads(path.read_text())
+    except Exception:  # noqa: BLE001 - optional information
+        return None
+    return _flat(obj) if isinstance(obj, dict) else None
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _keep_run_ids_apart(df: pd.DataFrame, group: list[str], configs: dict[str, dict[str, Any]],
+                        warnings: list[str]) -> pd.DataFrame:
+    """Curves of different run ids for one env/algo/config/seed are different configurations
+    (another budget, another hyperparameter): they get a `variant` that names what differs (from
+    the runs' config.json) and become separate lines, never one merged curve."""
+    n_ids = df.groupby(group, dropna=False)["run_id"].transform("nunique")
+    clash = n_ids > 1
+    if not clash.any():
+        return df
+    df = df.copy()
+    df["variant"] = ""
+    named: set[str] = set()
+    for _, g in df[clash].groupby(group, dropna=False):
+        ids = sorted(g["run_id"].astype(str).unique())
+        flat = [configs.get(i) for i in ids]
+        keys = sorted({k for c in flat if c for k in c})
+        differ = [k for k in keys if k not in ("device", "seed") and all(flat)
+                  and len({json.dumps(c.get(k), default=str) for c in flat}) > 1]
+        named.update(differ[:3])
+        for rid, c in zip(ids, flat, strict=True):
+            tag = ", ".join(f"{k}={c.get(k)}" for k in differ[:2]) if differ and c else f"run {rid}"
+            df.loc[g.index[g["run_id"].astype(str) == rid], "variant"] = tag
+    what = ", ".join(sorted(named)) or "fields not recorded in the rows (see their config.json)"
+    warnings.append(f"{int(clash.sum())} row(s): one env/algo/seed with several run ids; kept as "
+                    f"separate lines, differing in {what}")
+    return df
+
+
+def _clean(df: pd.DataFrame, warnings: list[str],
+           configs: dict[str, dict[str, Any]] | None = None) -> pd.DataFrame:
     """Coerce types, derive base_algo / soar, drop unusable rows and duplicates."""
     df["env"] = df["env"].astype("string").str.strip()
     df["algo"] = df["algo"].astype("string").str.strip()
@@ -220,7 +271,7 @@ def _clean(df: pd.DataFrame, warnings: list[str]) -> pd.DataFrame:
         elif col in df.columns:
             df[col] = df[col].astype("string").str.strip().astype(object)
     axes = [c for c, _ in CONFIG_AXES if c in df.columns]
-    key = ["env", "algo", *axes, "seed", "step"]
+    key = ["env", "algo", *axes, "seed", "step"] + (["run_id"] if "run_id" in df.columns else [])
     dup = df.duplicated(subset=key, keep="last")
     if dup.any():
         warnings.append(
@@ -229,13 +280,7 @@ def _clean(df: pd.DataFrame, warnings: list[str]) -> pd.DataFrame:
         )
         df = df[~dup]
     if "run_id" in df.columns:
-        ids = df.groupby(["env", "algo", *axes, "seed"], dropna=False)["run_id"].nunique()
-        clash = ids[ids > 1]
-        if len(clash):
-            warnings.append(
-                f"{len(clash)} run(s) (same env/algo/config/seed) come with several run_ids, "
-                "e.g. different budgets or hyperparameters; their curves were merged"
-            )
+        df = _keep_run_ids_apart(df, ["env", "algo", *axes, "seed"], configs or {}, warnings)
     return df.sort_values(["env", "algo", "seed", "step"], kind="stable").reset_index(drop=True)
 
 
@@ -397,6 +442,9 @@ def _method_labels(df: pd.DataFrame) -> pd.Series:
     if "critic_reward" in df.columns:
         env_critics = df["critic_reward"].astype(str) == "env"
         labels.loc[env_critics] = labels.loc[env_critics] + ENV_REWARD_TAG
+    if "variant" in df.columns:
+        v = df["variant"].fillna("").astype(str)
+        labels.loc[v != ""] = labels.loc[v != ""] + " {" + v[v != ""] + "}"
     return labels
 
 

@@ -271,6 +271,36 @@ def _fig_iqm(data: _Data, final: pd.DataFrame, out: Path) -> list[Path]:
     return _save_figure(fig, out / "final_iqm")
 
 
+def _fig_profiles(data: _Data, out: Path, n_boot: int, seed: int) -> list[Path]:
+    """(c') performance profiles: fraction of runs above each normalised final score."""
+    scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
+    per = {m: [data.final_scores(e, m) for e in scored if m in data.methods_in(e)]
+           for m in data.methods}
+    per = {m: [t for t in ts if t.size] for m, ts in per.items()}
+    per = {m: ts for m, ts in per.items() if ts}
+    if not per:
+        return []
+    top = max(1.2, max(float(np.max(np.concatenate(ts))) for ts in per.values()) * 1.05)
+    taus = np.linspace(0.0, top, 81)
+    styles = _styles(data)
+    fig = _new_figure(4.8, 3.2)
+    ax = fig.subplots()
+    for m, ts in per.items():
+        frac, lo, hi = stats.performance_profile(ts, taus, n_boot=n_boot, seed=seed)
+        st = styles[m]
+        ax.plot(taus, frac, color=st["color"], ls=st["linestyle"], lw=1.3,
+                label=f"{m} ({sum(t.size for t in ts)} runs)")
+        ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.15, lw=0)
+    ax.axvline(1.0, color="0.35", ls=":", lw=0.9)
+    ax.set_xlabel(f"final score tau ({data.mode}-normalised; 1 = expert)")
+    ax.set_ylabel("fraction of runs with score > tau")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=7)
+    ax.set_title("Performance profiles, 95% stratified bootstrap band")
+    fig.tight_layout()
+    return _save_figure(fig, out / "performance_profile")
+
+
 def _fig_poi(data: _Data, poi: pd.DataFrame, out: Path) -> list[Path]:
     """(d) P(X+soar > X) over envs, with stratified bootstrap CI; 0.5 = no difference."""
     agg = poi[poi["env"] == "all"]
@@ -438,6 +468,7 @@ def draw_figures(
         figures["learning_curves"] = _fig_learning_curves(data, fig_dir, refcurves)
         figures["average_normalized"] = _fig_average(data, fig_dir, n_boot, seed)
         figures["final_iqm"] = _fig_iqm(data, final, fig_dir)
+        figures["performance_profile"] = _fig_profiles(data, fig_dir, n_boot, seed)
         figures["probability_of_improvement"] = _fig_poi(data, poi, fig_dir)
         abl_paths = _fig_ablation(data, abl, fig_dir)
         figures["ablation_critics"] = [p for p in abl_paths if "critics" in p.name]

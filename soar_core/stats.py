@@ -391,3 +391,27 @@ def sample_efficiency_ratio(
     )
     lo, hi = _percentile_interval(reps, alpha)
     return SampleEfficiency(tgt, s_base, s_meth, ratio, lo, hi)
+
+
+def performance_profile(scores: ArrayLike | PerTask, taus: np.ndarray, n_boot: int = 2000,
+                        seed: int = 0, alpha: float = 0.05
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rliable's run-score distribution: for each tau, the mean over tasks of the fraction of
+    the task's runs whose score exceeds tau (the pooled fraction when every task has as many
+    runs), with a stratified-bootstrap percentile band. Returns (fraction, low, high)."""
+    tasks = [t for t in as_tasks(scores) if t.size]
+    taus = np.asarray(taus, dtype=float)
+    if not tasks:
+        nan = np.full(taus.shape, np.nan)
+        return nan, nan, nan
+
+    def frac(runs: np.ndarray) -> np.ndarray:  # runs [..., n] -> [..., len(taus)]
+        return (runs[..., :, None] > taus).mean(axis=-2)
+
+    point = np.mean([frac(t) for t in tasks], axis=0)
+    rng = np.random.default_rng(seed)
+    idx = bootstrap_indices([t.size for t in tasks], n_boot, rng)
+    reps = np.mean([frac(t[i]) for t, i in zip(tasks, idx, strict=True)], axis=0)  # [B, taus]
+    lo = np.quantile(reps, alpha / 2, axis=0)
+    hi = np.quantile(reps, 1 - alpha / 2, axis=0)
+    return point, lo, hi

@@ -127,3 +127,36 @@ def test_bad_reference_is_a_one_line_error(tmp_path):
     res = runner.invoke(app, ["report", "--reference", str(tmp_path / "bad.csv"),
                               "--out", str(tmp_path / "r")])
     assert res.exit_code == 2 and "lacks column" in res.output
+
+
+# ---------------------------------------------------------------------- report safety (item 5)
+def test_performance_profile_by_hand():
+    from soar_core import stats
+
+    frac, lo, hi = stats.performance_profile([np.array([0.5, 1.5]), np.array([1.0])],
+                                             np.array([0.0, 1.0, 2.0]), n_boot=200)
+    assert frac.tolist() == [1.0, 0.25, 0.0]  # task means: (1, 1/2, 0) and (1, 0, 0)
+    assert (lo <= frac).all() and (frac <= hi).all()
+
+
+def _run_folder(root, name, run_id, rollouts, level):
+    d = root / name
+    d.mkdir(parents=True)
+    pd.DataFrame({"env": "Hopper-v5", "algo": "ml-irl", "seed": 0, "run_id": run_id,
+                  "step": [5000, 10000], "det_return": [level, level + 1]}).to_parquet(
+        d / "curve.parquet")
+    (d / "config.json").write_text(json.dumps({"steps": 10000, "loop": {"rollouts": rollouts}}))
+    (d / "status.json").write_text(json.dumps({"state": "done"}))
+
+
+def test_two_configurations_of_one_seed_stay_two_named_lines(tmp_path):
+    _run_folder(tmp_path / "res", "a", "aaaa", 10, 100.0)
+    _run_folder(tmp_path / "res", "b", "bbbb", 5, 900.0)
+    s = build_report([tmp_path / "res"], tmp_path / "rep", normalize="expert", n_boot=20,
+                     expert_dir=tmp_path)
+    final = pd.read_csv(s.tables["final_scores"])
+    assert sorted(final["method"]) == ["ml-irl {loop.rollouts=10}", "ml-irl {loop.rollouts=5}"]
+    assert any("kept as separate lines, differing in loop.rollouts" in w for w in s.warnings)
+    md = s.report_md.read_text()
+    assert "fewer than 3 seeds" in md
+
