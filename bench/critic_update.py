@@ -14,12 +14,12 @@ With `--precision bf16` the batched variants are timed in fp32 and in bf16 in th
 
 from __future__ import annotations
 
-import argparse
 import copy
 import time
 
 import numpy as np
 import torch
+from common import one_core, parser
 from torch import nn
 
 from soar_core.buffer import Batch, ReplayBuffer
@@ -109,13 +109,10 @@ def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> f
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
-    p.add_argument("--device", default="cpu", help="cpu | cuda")
     args = p.parse_args()
-    torch.set_num_threads(1)
-    torch.set_flush_denormal(True)  # as the Trainer does
+    one_core()
     dev = torch.device(args.device)
 
     def batched(L: int, precision: str = "fp32") -> SAC:

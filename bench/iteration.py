@@ -11,10 +11,9 @@ phase, for L = 1 (ml-irl) and L = 4 (ml-irl+soar) in one run; the last line is i
 
 from __future__ import annotations
 
-import argparse
 import time
 
-import torch
+from common import one_core, parser
 
 from soar_core.loop import Trainer
 from soar_core.runs import resolve
@@ -50,12 +49,10 @@ def one_iteration(algo: str, steps: int, precision: str, device: str) -> dict[st
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = parser(__doc__)
     p.add_argument("--steps", type=int, default=5000, help="policy-phase steps (the paper's 5000)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
-    p.add_argument("--device", default="cpu", help="cpu | cuda")
     args = p.parse_args()
-    torch.set_num_threads(1)
+    one_core()
     share = {}
     for L, algo in ((1, "ml-irl"), (4, "ml-irl+soar")):
         t = one_iteration(algo, args.steps, args.precision, args.device)
