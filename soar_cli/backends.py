@@ -56,7 +56,14 @@ import submitit
 from soar_core.config import RunConfig
 from soar_core.errors import SoarError, UsageError
 from soar_core.results import atomic_write_text, read_json_object, read_status, write_status
-from soar_core.runs import STOP_SIGNALS, execute, is_done, log_event, proc_start
+from soar_core.runs import (
+    STOP_SIGNALS,
+    execute,
+    is_done,
+    log_event,
+    proc_start,
+    process_alive,
+)
 
 LOCK, JOB = ".lock", "job.json"
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # local runs: a month, i.e. no practical limit
@@ -96,23 +103,6 @@ def lock_held(run_dir: Path) -> bool:
     finally:
         os.close(fd)
     return False
-
-
-def process_alive(pid: Any, started_before: float | None = None) -> bool:
-    """pid is a live process on this host (and, with `started_before`, started no later than
-    that time, so a recycled pid is not mistaken for it)."""
-    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass  # alive, someone else's
-    start = proc_start(pid)
-    if start == -1.0:  # a zombie
-        return False
-    return started_before is None or start is None or start <= started_before + 2.0
 
 
 def owner_alive(st: dict[str, Any]) -> bool:

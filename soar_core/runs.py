@@ -179,7 +179,7 @@ def stop_when_orphaned(trainer: Trainer, owner: tuple[int, float | None] | None,
 
     def watch() -> None:
         while not done.wait(every_s):
-            if not _process_is(pid, started):
+            if not process_alive(pid, started):
                 trainer.stop_reason = f"the `soar run` that started it (pid {pid}) is gone"
                 trainer.stop_signal = signal.SIGTERM
                 return
@@ -206,18 +206,21 @@ def proc_start(pid: int) -> float | None:
         return None
 
 
-def _process_is(pid: int, started: float | None) -> bool:
-    """pid is alive and is the process that started at `started` (not a recycled pid)."""
+def process_alive(pid: Any, started_by: float | None = None) -> bool:
+    """pid is a live process on this host (zombies are dead), and, with `started_by`, one that
+    started no later than that time (2 s slack), so a recycled pid is not mistaken for it."""
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    now = proc_start(pid)
-    if now == -1.0:
+        pass  # alive, someone else's
+    start = proc_start(pid)
+    if start == -1.0:
         return False
-    return started is None or now is None or abs(now - started) < 2.0
+    return started_by is None or start is None or start <= started_by + 2.0
 
 
 def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT),
