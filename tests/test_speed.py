@@ -132,3 +132,22 @@ def test_hand_written_update_equals_autograd_on_cuda() -> None:
     c_loss, _ = ref.critic_loss(bt)
     c_loss.backward()
     torch.testing.assert_close(fast.critic_grad, flat_grad(ref.critic), rtol=1e-3, atol=1e-5)
+
+
+def test_precision_is_a_grid_axis_in_the_run_id_and_the_rows(tmp_path) -> None:
+    from soar_cli.sweep import expand_grid
+    from soar_core.errors import UsageError
+    from soar_core.loop import Trainer
+    from soar_core.runs import resolve
+    from tests.helpers import tiny
+
+    jobs = expand_grid(["ml-irl+soar"], ["Pendulum-v1"], [0], 400, [16], None, None, tmp_path,
+                       precisions=["fp32", "bf16"])
+    assert sorted(j.cfg.sac.precision for j in jobs) == ["bf16", "fp32"]
+    assert len({j.cfg.run_id() for j in jobs}) == 2
+    with pytest.raises(UsageError, match="--precision"):
+        resolve("ml-irl", "Pendulum-v1", 0, precision="fp16")
+    cfg = tiny("ml-irl+soar")
+    cfg.sac.precision = "bf16"
+    df = Trainer(cfg).run()
+    assert (df["precision"] == "bf16").all() and np.isfinite(df["critic_loss"]).all()
