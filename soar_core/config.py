@@ -21,6 +21,11 @@ from soar_core.sac import SACConfig
 SCHEMA_VERSION = 2
 CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
 CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes")  # LoopConfig fields not in run ids
+# Fields added after a schema version, with the value that reproduces what runs computed before
+# them: at that value a field is left out of the run id, so adding it renames no finished run.
+# A new field with a default that keeps today's behaviour goes here (tests/test_run_ids.py pins
+# the ids of a fixed set of configurations).
+ID_NEUTRAL: dict[str, Any] = {"expert_data": ""}
 
 
 @dataclass
@@ -72,8 +77,13 @@ class RunConfig:
         d.pop("device")
         for k in CHECKPOINT_FIELDS:  # when state is saved does not change what a run computes
             d["loop"].pop(k)
-        if not d["expert_data"]:  # runs that read no demonstrations keep the ids they had
-            d.pop("expert_data")
+        for dotted, neutral in ID_NEUTRAL.items():
+            *parents, leaf = dotted.split(".")
+            owner = d
+            for key in parents:
+                owner = owner[key]
+            if leaf in owner and owner[leaf] == neutral:
+                owner.pop(leaf)
         d["schema"] = SCHEMA_VERSION
         blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
