@@ -66,7 +66,7 @@ LIMITS = {"seeds": 2**31 - 1, "seed count": 100_000, "steps": 10**9, "experts": 
           "critics": 64, "tabular critics": 1000, "workers": 1024, "threads": 1024,
           "parallel": 100_000, "time-min": 366 * 24 * 60, "cpus": 1024, "gpus": 64,
           "mem-gb": 100_000, "n-boot": 100_000, "episodes": 100_000, "iterations": 100_000,
-          "n-actions": 10_000}
+          "n-actions": 10_000, "seeds-per-job": 1024}
 
 
 def folder_option(path: Path, name: str) -> None:
@@ -134,7 +134,10 @@ def run(
     workers: Annotated[int | None, typer.Option(help="local: runs at once (default: CPU cores)")
                        ] = None,
     threads: Annotated[int | None, typer.Option(
-        help="torch threads per run (default: 1 locally, --cpus on SLURM)")] = None,
+        help="torch threads per job (default: 1 locally, --cpus on SLURM)")] = None,
+    seeds_per_job: Annotated[int, typer.Option(
+        help="seed packing: train K seeds of one configuration in one job, every SAC network "
+             "batched over seeds (one run folder per seed, as without it)")] = 1,
     parallel: Annotated[int | None, typer.Option(help="slurm: array tasks at once")] = None,
     partition: Annotated[str | None, typer.Option(help="slurm: partition")] = None,
     time_min: Annotated[int | None, typer.Option(
@@ -166,7 +169,7 @@ def run(
     if "tabular-hard" in (envs or "").split(","):
         return _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta,
                             n_actions, epsilon, gamma, iterations, trajectory)
-    from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, parse_sbatch
+    from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, Task, parse_sbatch
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
 
     if backend not in BACKENDS:
@@ -174,7 +177,7 @@ def run(
     folder_option(out_dir, "out")
     for name, value in (("steps", steps), ("workers", workers), ("threads", threads),
                         ("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
-                        ("mem-gb", mem_gb)):
+                        ("mem-gb", mem_gb), ("seeds-per-job", seeds_per_job)):
         finite(value, name)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be positive, got {value:g}")
@@ -217,6 +220,12 @@ def run(
                       f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", c.dirname())
         out.print(t)
         out.print(f"{len(jobs)} jobs")
+        if seeds_per_job > 1:
+            from soar_cli.sweep import packs_of
+
+            packs = packs_of([Task(j.cfg.to_dict(), j.run_dir) for j in jobs], seeds_per_job)
+            out.print(f"--seeds-per-job {seeds_per_job}: {len(packs)} job(s), each training "
+                      f"up to {seeds_per_job} seeds of one configuration together")
         if backend == "slurm":
             out.print(f"--backend slurm: one job array of {len(jobs)} task(s), at most "
                       f"{min(len(jobs), parallel or 256)} at once, {slurm.time_min} min each")
@@ -224,7 +233,8 @@ def run(
     try:
         res = run_sweep(jobs, backend, workers or len(os.sched_getaffinity(0)), force, expert_dir,
                         err, threads=threads, slurm=slurm,
-                        time_min=time_min if backend == "local" else None)
+                        time_min=time_min if backend == "local" else None,
+                        seeds_per_job=seeds_per_job)
     except KeyboardInterrupt:
         raise SoarError("interrupted; unfinished runs keep their checkpoints and the same "
                         "command resumes them") from None

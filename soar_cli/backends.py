@@ -58,7 +58,7 @@ from soar_core.errors import SoarError, UsageError
 from soar_core.results import atomic_write_text, read_json_object, read_status, write_status
 from soar_core.runs import (
     STOP_SIGNALS,
-    execute,
+    execute_packed,
     is_done,
     log_event,
     proc_start,
@@ -170,54 +170,69 @@ def _job_info() -> dict[str, Any]:
 
 
 class RunJob(submitit.helpers.Checkpointable):
-    """One run: `RunJob(threads)(cfg_dict, run_dir, expert_root)` -> "done" | "failed" | "busy".
+    """One job: `RunJob(threads)(cfg_dict, run_dir, expert_root)` -> "done" | "failed" | "busy"
+    | "interrupted" for one run, or, for a pack of seeds trained together (`--seeds-per-job`),
+    `RunJob(threads)([cfg_dict, ...], [run_dir, ...], expert_root)` -> {run_dir: state}.
 
-    Takes the run's lock (another live process on it -> "busy", nothing done), skips a run that
-    is already done, else executes it, resuming its checkpoint if there is one.
+    Takes each run's lock (another live process on it -> "busy", nothing done there), skips a
+    run that is already done, else executes the rest, resuming their checkpoints if any.
     """
 
     def __init__(self, threads: int | None = 1, supervise: bool = False,
                  owner: tuple[int, float | None] | None = None):
         self.threads, self.supervise, self.owner = threads, supervise, owner
 
-    def __call__(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
-        d = Path(run_dir)
-        with run_lock(d) as got:
-            if not got or owner_alive(read_status(d)):  # the lock file may have been deleted
-                return "busy"
-            if is_done(d, RunConfig.from_dict(cfg_dict)):
-                return "done"
-            if not self.supervise:
-                return self._execute(cfg_dict, run_dir, expert_root)
-            return self._supervised(cfg_dict, run_dir, expert_root)
+    def __call__(self, cfg_dict: dict[str, Any] | list[dict[str, Any]],
+                 run_dir: str | list[str], expert_root: str) -> str | dict[str, str]:
+        single = isinstance(cfg_dict, dict)
+        cfgs = [cfg_dict] if single else list(cfg_dict)
+        dirs = [run_dir] if single else list(run_dir)
+        states: dict[str, str] = {}
+        with contextlib.ExitStack() as locks:
+            todo = []
+            for c, r in zip(cfgs, dirs, strict=True):
+                d = Path(r)
+                got = locks.enter_context(run_lock(d))
+                if not got or owner_alive(read_status(d)):  # the lock file may have been deleted
+                    states[r] = "busy"
+                elif is_done(d, RunConfig.from_dict(c)):
+                    states[r] = "done"
+                else:
+                    todo.append((c, r))
+            if todo:
+                todo_cfgs, todo_dirs = [c for c, _ in todo], [r for _, r in todo]
+                states |= (self._supervised(todo_cfgs, todo_dirs, expert_root) if self.supervise
+                           else self._execute(todo_cfgs, todo_dirs, expert_root))
+        return states[dirs[0]] if single else states
 
-    def _execute(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
+    def _execute(self, cfgs: list[dict[str, Any]], dirs: list[str],
+                 expert_root: str) -> dict[str, str]:
         if self.threads:
             import torch
 
             torch.set_num_threads(self.threads)
-        return execute(cfg_dict, run_dir, expert_root, info=_job_info(), owner=self.owner)
+        return execute_packed(cfgs, dirs, expert_root, info=_job_info(), owner=self.owner)
 
-    def _supervised(self, cfg_dict: dict[str, Any], run_dir: str, expert_root: str) -> str:
+    def _supervised(self, cfgs: list[dict[str, Any]], dirs: list[str],
+                    expert_root: str) -> dict[str, str]:
         """Train in a forked child and wait for it, so that a run killed by a signal (the
         out-of-memory killer's SIGKILL, a segfault) is recorded with that signal and the last
         lines of its log. Stop signals are passed on to the child, which checkpoints; once it has,
         the signal's previous handler (submitit's requeue) runs here."""
-        d = Path(run_dir)
         r, w = os.pipe()
         pid = os.fork()
-        if pid == 0:  # the child: train, report the state through the pipe, never return
+        if pid == 0:  # the child: train, report the states through the pipe, never return
             code = 1
             try:
                 os.close(r)
                 for s in STOP_SIGNALS:
                     signal.signal(s, signal.SIG_DFL)
-                state = self._execute(cfg_dict, run_dir, expert_root)
-                os.write(w, state.encode())
+                states = self._execute(cfgs, dirs, expert_root)
+                os.write(w, json.dumps(states).encode())
                 code = 0
             except BaseException:  # noqa: BLE001 (KeyboardInterrupt after a checkpoint, ...)
                 with contextlib.suppress(Exception):
-                    os.write(w, b"interrupted")
+                    os.write(w, json.dumps(dict.fromkeys(dirs, "interrupted")).encode())
             finally:
                 os._exit(code)
         os.close(w)
@@ -234,29 +249,33 @@ class RunJob(submitit.helpers.Checkpointable):
         try:
             _, status = os.waitpid(pid, 0)
             with os.fdopen(r, "rb") as f:
-                state = f.read().decode() or None
+                raw = f.read().decode()
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
+        states: dict[str, str] = json.loads(raw) if raw else {}
         if os.WIFSIGNALED(status):
-            return _record_killed(d, os.WTERMSIG(status), pid)
-        if state == "interrupted" and received:
+            return {d: _record_killed(Path(d), os.WTERMSIG(status), pid) for d in dirs}
+        if "interrupted" in states.values() and received:
             handler = previous.get(received[-1])
             if callable(handler):
                 handler(received[-1], None)
-        return state or _record_killed(d, None, pid, os.WEXITSTATUS(status))
+        return {d: states.get(d) or _record_killed(Path(d), None, pid, os.WEXITSTATUS(status))
+                for d in dirs}
 
-    def checkpoint(self, cfg_dict: dict[str, Any], run_dir: str,
+    def checkpoint(self, cfg_dict: dict[str, Any] | list[dict[str, Any]],
+                   run_dir: str | list[str],
                    expert_root: str) -> submitit.helpers.DelayedSubmission:
         """Preempted or timed out (submitit's signal handler): requeue the same call.
 
-        The run's own state is already on disk (checkpoint.pt), so nothing is pickled but the
+        The runs' own state is already on disk (checkpoint.pt), so nothing is pickled but the
         arguments; the requeued job resumes from there.
         """
-        d = Path(run_dir)
-        with contextlib.suppress(OSError):
-            log_event(d, f"interrupted (preempted or timed out), requeued: {_job_info()}")
-            write_status(d, "pending", requeued=True, **_job_info())
+        for r in [run_dir] if isinstance(run_dir, str) else run_dir:
+            d = Path(r)
+            with contextlib.suppress(OSError):
+                log_event(d, f"interrupted (preempted or timed out), requeued: {_job_info()}")
+                write_status(d, "pending", requeued=True, **_job_info())
         return super().checkpoint(cfg_dict, run_dir, expert_root)
 
 
@@ -353,6 +372,8 @@ def _settle(task: Task, job: submitit.Job | None, why: str = "") -> str:
         job._results_timeout_s = 2
         try:
             result = job.result()
+            if isinstance(result, dict):  # a pack's job: each run's own state
+                result = result.get(str(task.run_dir))
         except Exception as e:  # the job raised outside execute(): keep its last line
             lines = [ln for ln in str(e).splitlines() if ln.strip()]
             error = lines[-1].strip() if lines else type(e).__name__
@@ -368,9 +389,21 @@ def _settle(task: Task, job: submitit.Job | None, why: str = "") -> str:
     return "failed"
 
 
-def run_debug(tasks: list[Task], expert_root: Path, report: Report) -> None:
-    for t in tasks:
-        report(t, RunJob(threads=None)(t.cfg, str(t.run_dir), str(expert_root)))
+Pack = list[Task]  # seeds of one configuration trained in one job (`--seeds-per-job`)
+
+
+def _submit(ex: submitit.Executor, job: RunJob, pack: Pack, expert_root: Path) -> submitit.Job:
+    if len(pack) == 1:  # a single run keeps the single-run call
+        return ex.submit(job, pack[0].cfg, str(pack[0].run_dir), str(expert_root))
+    return ex.submit(job, [t.cfg for t in pack], [str(t.run_dir) for t in pack], str(expert_root))
+
+
+def run_debug(packs: list[Pack], expert_root: Path, report: Report) -> None:
+    for pack in packs:
+        states = RunJob(threads=None)([t.cfg for t in pack], [str(t.run_dir) for t in pack],
+                                      str(expert_root))
+        for t in pack:
+            report(t, states[str(t.run_dir)])
 
 
 @contextlib.contextmanager
@@ -425,27 +458,29 @@ def _child_stderr(path: Path) -> Iterator[None]:
         os.close(saved)
 
 
-def run_local(tasks: list[Task], expert_root: Path, folder: Path, report: Report, workers: int,
+def run_local(packs: list[Pack], expert_root: Path, folder: Path, report: Report, workers: int,
               threads: int = 1, time_min: int | None = None, poll_s: float = 0.5) -> None:
     """At most `workers` submitit local jobs at once; the next is submitted when one ends."""
     ex = submitit.LocalExecutor(folder=folder)
     ex.update_parameters(timeout_min=time_min or LOCAL_TIMEOUT_MIN)
-    queue, running = list(tasks), {}
+    queue, running = list(packs), {}
     owner = (os.getpid(), proc_start(os.getpid()))  # jobs stop if this sweep dies
     with _stoppable():
         try:
             while queue or running:
                 while queue and len(running) < workers:
-                    t = queue.pop(0)
+                    pack = queue.pop(0)
                     with _thread_env(threads), _child_stderr(folder / "controllers.log"):
-                        job = ex.submit(RunJob(threads, supervise=True, owner=owner), t.cfg,
-                                        str(t.run_dir), str(expert_root))
-                    running[job] = t  # before anything else can fail: `finally` cancels it
-                    _write_job(t, "local", job)
-                for job, t in list(running.items()):
+                        job = _submit(ex, RunJob(threads, supervise=True, owner=owner), pack,
+                                      expert_root)
+                    running[job] = pack  # before anything else can fail: `finally` cancels it
+                    for t in pack:
+                        _write_job(t, "local", job)
+                for job, pack in list(running.items()):
                     if job.done():
                         del running[job]
-                        report(t, _settle(t, job))
+                        for t in pack:
+                            report(t, _settle(t, job))
                 time.sleep(poll_s)
         finally:  # interrupted (Ctrl-C, SIGTERM, an error): stop our jobs; runs stay resumable
             for job in running:
@@ -458,10 +493,11 @@ def check_slurm() -> None:
                         "node, and is SLURM_CONF set if the cluster needs it?)")
 
 
-def run_slurm(tasks: list[Task], expert_root: Path, folder: Path, report: Report,
+def run_slurm(packs: list[Pack], expert_root: Path, folder: Path, report: Report,
               opts: SlurmOptions, threads: int, log: Callable[[str], None] = print,
               poll_s: float = 2.0, sacct_every_s: float = 15.0, grace_s: float = 30.0) -> None:
-    """One job array for all tasks; waits for them, settling each run as its job ends."""
+    """One job array for all packs (a task each); waits for them, settling each run as its job
+    ends."""
     check_slurm()
     ex = submitit.AutoExecutor(folder=folder, cluster="slurm",
                                slurm_max_num_timeout=opts.max_timeouts)
@@ -471,19 +507,22 @@ def run_slurm(tasks: list[Task], expert_root: Path, folder: Path, report: Report
         raise UsageError(f"SLURM options: {str(e).splitlines()[0]}") from None
     try:
         with ex.batch():
-            jobs = [ex.submit(RunJob(threads, supervise=True), t.cfg, str(t.run_dir),
-                              str(expert_root)) for t in tasks]
+            jobs = [_submit(ex, RunJob(threads, supervise=True), pack, expert_root)
+                    for pack in packs]
     except Exception as e:  # sbatch refused (bad partition, account, limits...)
         lines = [ln for ln in str(e).splitlines() if ln.strip()]
         raise SoarError(f"sbatch failed: {lines[-1] if lines else type(e).__name__}") from None
-    for t, job in zip(tasks, jobs, strict=True):
-        _write_job(t, "slurm", job)
+    for pack, job in zip(packs, jobs, strict=True):
+        for t in pack:
+            _write_job(t, "slurm", job)
     array = jobs[0].job_id.split("_")[0]
-    log(f"submitted SLURM job {array}: {len(jobs)} run(s), at most "
+    runs = sum(len(p) for p in packs)
+    what = f"{runs} run(s)" if runs == len(jobs) else f"{runs} runs in {len(jobs)} packed jobs"
+    log(f"submitted SLURM job {array}: {what}, at most "
         f"{min(len(jobs), opts.parallel or 256)} at once; logs in {folder}")
     with _stoppable():
         try:
-            _wait_slurm(dict(zip(jobs, tasks, strict=True)), report, poll_s, sacct_every_s,
+            _wait_slurm(dict(zip(jobs, packs, strict=True)), report, poll_s, sacct_every_s,
                         grace_s)
         except KeyboardInterrupt:
             log(f"stopped waiting; job {array} goes on on the cluster (`soar status DIR` follows "
@@ -491,7 +530,7 @@ def run_slurm(tasks: list[Task], expert_root: Path, folder: Path, report: Report
             raise
 
 
-def _wait_slurm(pending: dict[submitit.Job, Task], report: Report, poll_s: float,
+def _wait_slurm(pending: dict[submitit.Job, Pack], report: Report, poll_s: float,
                 sacct_every_s: float, grace_s: float) -> None:
     """Until every run is settled: done/failed in its status, a result pickle, or a job that
     sacct has shown ended for `grace_s` (sacct lags the files; requeues pass through states)."""
@@ -503,16 +542,18 @@ def _wait_slurm(pending: dict[submitit.Job, Task], report: Report, poll_s: float
         if time.time() - last_sacct > sacct_every_s:
             watcher.update()  # one sacct call for all jobs: catches jobs that died silently
             last_sacct = time.time()
-        for job, t in list(pending.items()):
+        for job, pack in list(pending.items()):
             if watcher.is_done(job.job_id, mode="cache"):
                 ended_since.setdefault(job.job_id, time.time())
             else:
                 ended_since.pop(job.job_id, None)
             ended = job.job_id in ended_since
-            if (read_status(t.run_dir).get("state") in FINAL or job.paths.result_pickle.exists()
+            if (all(read_status(t.run_dir).get("state") in FINAL for t in pack)
+                    or job.paths.result_pickle.exists()
                     or (ended and time.time() - ended_since[job.job_id] > grace_s)):
                 del pending[job]
                 why = f"SLURM job {job.job_id} ended: {watcher.get_state(job.job_id, 'cache')}" \
                     if ended else ""
-                report(t, _settle(t, job, why))
+                for t in pack:
+                    report(t, _settle(t, job, why))
         time.sleep(poll_s)

@@ -194,14 +194,25 @@ def _prepare(job: Job) -> Task:
     return Task(job.cfg.to_dict(), d.resolve())
 
 
+def packs_of(tasks: list[Task], per_job: int) -> list[list[Task]]:
+    """Seeds of one configuration grouped `per_job` at a time (in grid order), to be trained
+    together in one process; anything else that differs keeps runs in separate packs."""
+    groups: dict[str, list[Task]] = {}
+    for t in tasks:
+        groups.setdefault(json.dumps({**t.cfg, "seed": None}, sort_keys=True, default=str),
+                          []).append(t)
+    return [g[i:i + per_job] for g in groups.values() for i in range(0, len(g), per_job)]
+
+
 def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: bool = False,
               expert_root: Path = Path("expert_data"), console: Console | None = None,
               threads: int | None = None, slurm: SlurmOptions | None = None,
-              time_min: int | None = None) -> dict[str, int]:
+              time_min: int | None = None, seeds_per_job: int = 1) -> dict[str, int]:
     """Run every job not already done; returns the outcome counts. Never raises for a run.
 
-    threads: torch threads per run (default: 1 locally, `slurm.cpus` on SLURM, unchanged in
-    debug). time_min: the local backend's per-run time limit (default: none in practice).
+    threads: torch threads per job (default: 1 locally, `slurm.cpus` on SLURM, unchanged in
+    debug). time_min: the local backend's per-job time limit (default: none in practice).
+    seeds_per_job: seeds of one configuration trained together in one process (seed packing).
     """
     if backend not in BACKENDS:
         raise UsageError(f"backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -245,15 +256,17 @@ def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: 
     if resumed:
         console.print(f"resuming {resumed} unfinished run(s) from their checkpoints")
     if todo:
-        _execute([_prepare(j) for j in todo], backend, workers, expert_root.resolve(), console,
-                 threads, slurm, time_min, dirs[0].parent / SUBMITIT_DIR)
+        packs = packs_of([_prepare(j) for j in todo], seeds_per_job)
+        _execute(packs, backend, workers, expert_root.resolve(), console, threads, slurm,
+                 time_min, dirs[0].parent / SUBMITIT_DIR)
     return print_outcome(console, dirs, "outcome", alive=None)
 
 
-def _execute(tasks: list[Task], backend: str, workers: int, expert_root: Path, console: Console,
-             threads: int | None, slurm: SlurmOptions, time_min: int | None,
+def _execute(packs: list[list[Task]], backend: str, workers: int, expert_root: Path,
+             console: Console, threads: int | None, slurm: SlurmOptions, time_min: int | None,
              folder: Path) -> None:
-    live = Live(_Display([t.run_dir for t in tasks]), console=console, refresh_per_second=1,
+    live = Live(_Display([t.run_dir for p in packs for t in p]), console=console,
+                refresh_per_second=1,
                 transient=True) if console.is_terminal else None
 
     def report(task: Task, state: str) -> None:
@@ -264,11 +277,11 @@ def _execute(tasks: list[Task], backend: str, workers: int, expert_root: Path, c
         live.start()
     try:
         if backend == "debug":
-            run_debug(tasks, expert_root, report)
+            run_debug(packs, expert_root, report)
         elif backend == "local":
-            run_local(tasks, expert_root, folder, report, workers, threads or 1, time_min)
+            run_local(packs, expert_root, folder, report, workers, threads or 1, time_min)
         else:
-            run_slurm(tasks, expert_root, folder, report, slurm, threads or slurm.cpus,
+            run_slurm(packs, expert_root, folder, report, slurm, threads or slurm.cpus,
                       log=lambda m: console.print(m, highlight=False))
     finally:
         if live:

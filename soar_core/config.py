@@ -62,6 +62,10 @@ class RunConfig:
     def iterations(self) -> int:
         return -(-self.steps // self.loop.iteration_steps)
 
+    def iteration_steps_at(self, it: int) -> int:
+        """Policy-phase steps of iteration it (the last one may be shorter)."""
+        return min(self.loop.iteration_steps, self.steps - it * self.loop.iteration_steps)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

@@ -52,7 +52,7 @@ def select_device(name: str = "auto") -> torch.device:
     return torch.device(name)
 
 
-def _seeds(rng: np.random.Generator, n: int) -> list[int]:
+def episode_seeds(rng: np.random.Generator, n: int) -> list[int]:
     return [int(s) for s in rng.integers(0, 2**31 - 1, size=n)]
 
 
@@ -93,6 +93,7 @@ class Trainer:
         self.stop_reason: str | None = None  # why, when it was not a signal (logged)
         self.partial: dict[str, Any] | None = None  # progress inside an iteration, from a resume
         self._t0 = time.perf_counter()
+        self.last_checkpoint = time.monotonic()
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
 
@@ -110,7 +111,7 @@ class Trainer:
             start, sums, n_updates = (self.partial["steps_done"], dict(self.partial["sums"]),
                                       self.partial["n_updates"])
         self.partial = None
-        obs, _ = self.env.reset(seed=_seeds(self.rng, 1)[0])
+        obs, _ = self.env.reset(seed=episode_seeds(self.rng, 1)[0])
         for i in range(start, n_steps):
             if self.buffer.size < cfg.loop.start_steps:
                 act = self.rng.uniform(self.low, self.high).astype(np.float32)
@@ -120,7 +121,7 @@ class Trainer:
             self.buffer.add(obs, act, rew, nxt, term)
             obs = nxt
             if term or trunc:
-                obs, _ = self.env.reset(seed=_seeds(self.rng, 1)[0])
+                obs, _ = self.env.reset(seed=episode_seeds(self.rng, 1)[0])
             if self.buffer.size >= cfg.loop.update_after:
                 idx = self.buffer.sample_index(self.rng, L + 1, B)  # L critic batches + 1 actor batch
                 batch = self.method.critic_batch(self.buffer, idx[:L])
@@ -145,7 +146,7 @@ class Trainer:
         return self.episodes(n, True, self.eval_rng), self.episodes(n, False, self.eval_rng)
 
     def episodes(self, n: int, deterministic: bool, rng: np.random.Generator) -> Episodes:
-        return run_episodes(self.envs[:n], lambda o: self.act(o, deterministic), _seeds(rng, n),
+        return run_episodes(self.envs[:n], lambda o: self.act(o, deterministic), episode_seeds(rng, n),
                             self.cfg.loop.horizon)
 
     # ------------------------------------------------------------------------------- loop
@@ -159,36 +160,43 @@ class Trainer:
         requested (then raises `Interrupted`)."""
         cfg = self.cfg
         self._t0 = time.perf_counter() - self.wall_before
-        last_checkpoint = time.monotonic()
+        self.last_checkpoint = time.monotonic()
         for it in range(len(self.rows), cfg.iterations):
-            n_steps = min(cfg.loop.iteration_steps, cfg.steps - it * cfg.loop.iteration_steps)
+            n_steps = cfg.iteration_steps_at(it)
             diag = self.policy_phase(n_steps, it) if self.sac is not None else {}
-            if self.method.needs_rollouts:
-                agent = self.episodes(cfg.loop.rollouts, False, self.rng)
-                self.env_steps_total += agent.steps
-                diag |= self.method.update(agent)
-            det, sto = self.evaluate()
-            bad = sorted(k for k, v in diag.items() if not math.isfinite(v))
-            if bad:  # stop, keep the rows before it, never count as done
-                raise Diverged(f"diverged at iteration {it + 1}: {', '.join(bad)} "
-                               f"{'is' if len(bad) == 1 else 'are'} not finite")
-            row = self.make_row(it, det, sto, diag, self.wall())
-            self.rows.append(row)
-            if self.run_dir is not None:
-                write_curve(self.run_dir, self.rows)
-                due = ((it + 1) % cfg.loop.checkpoint_every == 0
-                       or time.monotonic() - last_checkpoint >= 60 * cfg.loop.checkpoint_minutes
-                       or self.stop_signal is not None)
-                if due and it + 1 < cfg.iterations:
-                    self.checkpoint(self.wall())
-                    last_checkpoint = time.monotonic()
-                    if self.stop_signal is not None:
-                        raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
+            row = self.end_iteration(it, diag)
             if on_iteration is not None:
                 on_iteration(row)
         if self.run_dir is not None:
             (self.run_dir / CHECKPOINT).unlink(missing_ok=True)  # done: the curve is the result
         return pd.DataFrame(self.rows)
+
+    def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
+        """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
+        the curve's row, and a checkpoint when one is due (a packed job calls it per seed)."""
+        cfg = self.cfg
+        if self.method.needs_rollouts:
+            agent = self.episodes(cfg.loop.rollouts, False, self.rng)
+            self.env_steps_total += agent.steps
+            diag |= self.method.update(agent)
+        det, sto = self.evaluate()
+        bad = sorted(k for k, v in diag.items() if not math.isfinite(v))
+        if bad:  # stop, keep the rows before it, never count as done
+            raise Diverged(f"diverged at iteration {it + 1}: {', '.join(bad)} "
+                           f"{'is' if len(bad) == 1 else 'are'} not finite")
+        row = self.make_row(it, det, sto, diag, self.wall())
+        self.rows.append(row)
+        if self.run_dir is not None:
+            write_curve(self.run_dir, self.rows)
+            due = ((it + 1) % cfg.loop.checkpoint_every == 0
+                   or time.monotonic() - self.last_checkpoint >= 60 * cfg.loop.checkpoint_minutes
+                   or self.stop_signal is not None)
+            if due and it + 1 < cfg.iterations:
+                self.checkpoint(self.wall())
+                self.last_checkpoint = time.monotonic()
+                if self.stop_signal is not None:
+                    raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
+        return row
 
     def make_row(self, it: int, det: Episodes, sto: Episodes, diag: dict[str, float],
                  wall: float) -> dict[str, Any]:

@@ -21,6 +21,7 @@ from soar_core.errors import SoarError, UsageError
 from soar_core.experts import DEFAULT_ROOT, dataset_dir, fingerprint, load_expert
 from soar_core.loop import Interrupted, Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
+from soar_core.packed import NotPackable, PackedTrainer
 from soar_core.results import (
     CONFIG,
     LOG,
@@ -146,7 +147,7 @@ STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
 
 
 @contextlib.contextmanager
-def deferred_stop_signals(trainer: Trainer) -> Iterator[dict[int, Any]]:
+def deferred_stop_signals(trainer: Trainer | PackedTrainer) -> Iterator[dict[int, Any]]:
     """While the block runs, SIGTERM / SIGINT / SIGUSR1 / SIGUSR2 only ask the trainer to stop:
     it checkpoints at the next safe point (between two env steps, or at the iteration's end) and
     raises `Interrupted`. Yields the handlers that were there before (submitit's requeue handler
@@ -167,7 +168,7 @@ def deferred_stop_signals(trainer: Trainer) -> Iterator[dict[int, Any]]:
 
 
 @contextlib.contextmanager
-def stop_when_orphaned(trainer: Trainer, owner: tuple[int, float | None] | None,
+def stop_when_orphaned(trainer: Trainer | PackedTrainer, owner: tuple[int, float | None] | None,
                        every_s: float = 2.0) -> Iterator[None]:
     """Local runs belong to the `soar run` that started them: when it is gone (killed), the run
     checkpoints at the next safe point and stops, and the next `soar run` resumes it."""
@@ -223,6 +224,63 @@ def process_alive(pid: Any, started_by: float | None = None) -> bool:
     return started_by is None or start is None or start <= started_by + 2.0
 
 
+def _begin(cfg: RunConfig, d: Path, info: dict[str, Any]) -> str:
+    """A run folder about to train: its config, a running status, no stale temp files.
+    Returns where it runs (host, pid, job) for the log."""
+    d.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(d / CONFIG, json.dumps(cfg.to_dict(), indent=2, default=str))
+    write_status(d, "running", **info)
+    clean_temp_files(d)
+    where = " ".join(f"{k}={info[k]}" for k in ("host", "pid", "job") if info.get(k) is not None)
+    return f" ({where})" if where else ""
+
+
+def _log_start(trainer: Trainer, d: Path, info: dict[str, Any], where: str,
+               packed: str = "") -> None:
+    """log.txt: a fresh start, or a resume and from where; `info` learns `resumed_from`."""
+    for note in trainer.notes:
+        log_event(d, note)
+    if trainer.rows or trainer.partial:  # a checkpoint was found: the curve goes on
+        info["resumed_from"] = len(trainer.rows)
+        write_status(d, "running", **info)
+        inside = (f", step {trainer.partial['steps_done']} of iteration "
+                  f"{trainer.partial['iteration'] + 1}" if trainer.partial else "")
+        log_event(d, f"resumed from checkpoint at iteration {len(trainer.rows)}"
+                     f"/{trainer.cfg.iterations}{inside}{packed}{where}")
+    else:
+        log_event(d, f"started: {trainer.cfg.iterations} iterations{packed}{where}")
+
+
+def _record_interrupted(d: Path, e: Interrupted, why: str | None, info: dict[str, Any]) -> None:
+    name = signal.Signals(e.signum).name
+    log_event(d, f"{why or f'{name} received'}: checkpointed at {e.where}; the same `soar run` "
+                 f"(or the requeued job) resumes from there")
+    write_status(d, "pending", interrupted=name, **info)
+
+
+def _record_failed(d: Path, e: BaseException, info: dict[str, Any]) -> None:
+    log_event(d, "failed:\n" + "".join(traceback.format_exception(e)))
+    msg = str(e) if isinstance(e, SoarError) else f"{type(e).__name__}: {e}"
+    write_status(d, "failed", error=msg.splitlines()[0] if msg else type(e).__name__,
+                 log=str(d / LOG), **info)
+
+
+def _record_done(d: Path, df: Any, info: dict[str, Any]) -> None:
+    final = float(df["det_return"].iloc[-1])
+    write_status(d, "done", final_det_return=final, rows=len(df), finished=time.time(), **info)
+    log_event(d, f"done: {len(df)} iterations, final det return {final:.1f}")
+
+
+def _pass_on(e: Interrupted, previous: dict[int, Any]) -> None:
+    """After a checkpoint: Ctrl-C goes on as KeyboardInterrupt; another stop signal goes to the
+    handler that was there before (e.g. submitit's: requeue the job and exit)."""
+    if e.signum == signal.SIGINT:
+        raise KeyboardInterrupt from None
+    handler = previous.get(e.signum)
+    if callable(handler):
+        handler(e.signum, None)
+
+
 def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT),
             info: dict[str, Any] | None = None,
             owner: tuple[int, float | None] | None = None) -> str:
@@ -234,49 +292,73 @@ def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAU
     """
     cfg = RunConfig.from_dict(cfg_dict)
     d = Path(run_dir)
-    d.mkdir(parents=True, exist_ok=True)
     info = {"started": time.time(), **(info or {})}
-    where = " ".join(f"{k}={info[k]}" for k in ("host", "pid", "job") if info.get(k) is not None)
-    where = f" ({where})" if where else ""
-    atomic_write_text(d / CONFIG, json.dumps(cfg.to_dict(), indent=2, default=str))
-    write_status(d, "running", **info)
-    clean_temp_files(d)
+    where = _begin(cfg, d, info)
     previous: dict[int, Any] = {}
     try:
         verify_expert_data(cfg, Path(expert_root))
         trainer = Trainer(cfg, d, Path(expert_root))
-        for note in trainer.notes:
-            log_event(d, note)
-        if trainer.rows or trainer.partial:  # a checkpoint was found: the curve goes on
-            info["resumed_from"] = len(trainer.rows)
-            write_status(d, "running", **info)
-            inside = (f", step {trainer.partial['steps_done']} of iteration "
-                      f"{trainer.partial['iteration'] + 1}" if trainer.partial else "")
-            log_event(d, f"resumed from checkpoint at iteration {len(trainer.rows)}"
-                         f"/{cfg.iterations}{inside}{where}")
-        else:
-            log_event(d, f"started: {cfg.iterations} iterations{where}")
+        _log_start(trainer, d, info, where)
         with deferred_stop_signals(trainer) as previous, stop_when_orphaned(trainer, owner):
             df = trainer.run()
     except Interrupted as e:  # checkpointed; resumable by the next `soar run` or the requeue
-        name = signal.Signals(e.signum).name
-        why = trainer.stop_reason or f"{name} received"
-        log_event(d, f"{why}: checkpointed at {e.where}; the same `soar run` (or the "
-                     f"requeued job) resumes from there")
-        write_status(d, "pending", interrupted=name, **info)
-        if e.signum == signal.SIGINT:
-            raise KeyboardInterrupt from None
-        handler = previous.get(e.signum)
-        if callable(handler):  # e.g. submitit's: requeue the job and exit
-            handler(e.signum, None)
+        _record_interrupted(d, e, trainer.stop_reason, info)
+        _pass_on(e, previous)
         return "interrupted"
     except Exception as e:  # recorded for the outcome table; the sweep goes on
-        log_event(d, "failed:\n" + traceback.format_exc())
-        msg = str(e) if isinstance(e, SoarError) else f"{type(e).__name__}: {e}"
-        write_status(d, "failed", error=msg.splitlines()[0] if msg else type(e).__name__,
-                     log=str(d / LOG), **info)
+        _record_failed(d, e, info)
         return "failed"
-    final = float(df["det_return"].iloc[-1])
-    write_status(d, "done", final_det_return=final, rows=len(df), finished=time.time(), **info)
-    log_event(d, f"done: {len(df)} iterations, final det return {final:.1f}")
+    _record_done(d, df, info)
     return "done"
+
+
+def execute_packed(cfg_dicts: list[dict[str, Any]], run_dirs: list[str],
+                   expert_root: str = str(DEFAULT_ROOT), info: dict[str, Any] | None = None,
+                   owner: tuple[int, float | None] | None = None) -> dict[str, str]:
+    """`execute` for K seeds of one configuration trained together (`--seeds-per-job K`):
+    each seed keeps its own run folder, status, log and checkpoint, as a single run would.
+    Returns each run folder's final state. Seeds that cannot step together (resumed from
+    checkpoints at different points) run one after the other instead."""
+    cfgs = [RunConfig.from_dict(c) for c in cfg_dicts]
+    dirs = [Path(r) for r in run_dirs]
+    if len(cfgs) == 1:
+        return {run_dirs[0]: execute(cfg_dicts[0], run_dirs[0], expert_root, info, owner)}
+    infos = [{"started": time.time(), "packed": len(cfgs), **(info or {})} for _ in cfgs]
+    wheres = [_begin(c, d, i) for c, d, i in zip(cfgs, dirs, infos, strict=True)]
+    states = {r: "failed" for r in run_dirs}
+    previous: dict[int, Any] = {}
+    try:
+        for c in cfgs:
+            verify_expert_data(c, Path(expert_root))
+        try:
+            trainer = PackedTrainer(cfgs, dirs, Path(expert_root))
+        except NotPackable as e:
+            for d in dirs:
+                log_event(d, f"not packed ({e}): the seeds run one after the other")
+            return {r: execute(c, r, expert_root, info, owner)
+                    for c, r in zip(cfg_dicts, run_dirs, strict=True)}
+        seeds = ", ".join(str(c.seed) for c in cfgs)
+        for t, d, i, w in zip(trainer.trainers, dirs, infos, wheres, strict=True):
+            _log_start(t, d, i, w, packed=f", packed with seeds {seeds}")
+
+        def failed(k: int, e: Exception) -> None:
+            _record_failed(dirs[k], e, infos[k])
+
+        with deferred_stop_signals(trainer) as previous, stop_when_orphaned(trainer, owner):
+            curves = trainer.run(on_failed=failed)
+    except Interrupted as e:
+        for d, i in zip(dirs, infos, strict=True):
+            if read_status(d).get("state") != "failed":
+                _record_interrupted(d, e, trainer.stop_reason, i)
+                states[str(d)] = "interrupted"
+        _pass_on(e, previous)
+        return states
+    except Exception as e:  # the whole pack failed (e.g. its expert data)
+        for d, i in zip(dirs, infos, strict=True):
+            _record_failed(d, e, i)
+        return states
+    for r, d, i, df in zip(run_dirs, dirs, infos, curves, strict=True):
+        if df is not None:
+            _record_done(d, df, i)
+            states[r] = "done"
+    return states

@@ -98,6 +98,7 @@ class SAC:
         if cfg.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {cfg.precision!r}")
         self.bf16 = cfg.precision == "bf16"
+        self.act_scale, self.act_bias = self.actor.scale, self.actor.bias
         self._low_buffers: dict[int, tuple[torch.Tensor, list[torch.Tensor]]] = {}
 
     def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: EnsembleMLP | None = None,
@@ -134,11 +135,33 @@ class SAC:
         above), with gradients written by hand instead of by autograd, which on a CPU spends
         more time building graphs than multiplying matrices at these sizes. `tests/test_speed.py`
         checks every gradient against autograd. Returns diagnostics as tensors (no host sync)."""
+        return {k: v[0] for k, v in self.update_seeds(batch, actor_obs.unsqueeze(0)).items()}
+
+    def update_seeds(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """`update` with a leading seed axis: batch [K*L, B, ...] (seed-major), actor_obs
+        [K, B, d]; diagnostics [K]. K = `self.seeds`: 1 here, more in `PackedSAC`."""
         with torch.no_grad():
             c_loss, q = self._critic_step(batch)
             a_loss, q_std = self._actor_step(actor_obs)
             self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
-        return {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q.mean(), "q_std": q_std}
+        return {"critic_loss": c_loss, "actor_loss": a_loss,
+                "q_mean": q.view(self.seeds, -1).mean(-1), "q_std": q_std}
+
+    # What `PackedSAC` replaces: where the actor's weights live and whose noise is drawn.
+    seeds = 1  # K, the seeds trained together; every tensor below has K leading
+
+    def _actor_forward(self, obs: torch.Tensor, low: list[torch.Tensor] | None):
+        """obs [K, N, d] -> the actor head's raw output [K, N, 2 act] and the layer inputs."""
+        raw, inputs = self.actor.forward_cached(obs[0], low)
+        return raw.unsqueeze(0), inputs
+
+    def _actor_backward(self, inputs: list[torch.Tensor], d: torch.Tensor,
+                        low: list[torch.Tensor] | None) -> None:
+        self.actor.backward_cached(inputs, d[0], self._actor_grads, low)
+
+    def _noise(self, shape: torch.Size) -> torch.Tensor:
+        """Standard normal draws [K, N, act] for the reparameterised samples."""
+        return torch.randn(shape, device=self.device)
 
     def _low(self, module: torch.nn.Module, flat: torch.Tensor) -> list[torch.Tensor] | None:
         """bf16 copies of a network's parameters for the hidden layers (None in fp32): one
@@ -153,73 +176,73 @@ class SAC:
         return views
 
     def _sample(self, obs: torch.Tensor, low: list[torch.Tensor] | None):
-        """`actor.sample` by hand on obs [N, d]: action, log-prob, and what backward needs."""
-        raw, inputs = self.actor.forward_cached(obs, low)
+        """`actor.sample` by hand on obs [K, N, d]: action, log-prob, and what backward needs."""
+        raw, inputs = self._actor_forward(obs, low)
         mean, log_std_raw = raw.chunk(2, dim=-1)
         log_std = log_std_raw.clamp(LOG_STD_MIN, LOG_STD_MAX)
         std = log_std.exp()
-        eps = torch.randn_like(mean)
+        eps = self._noise(mean.shape)
         u = mean + std * eps
         logp = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
         logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
         t = torch.tanh(u)
-        act = t * self.actor.scale + self.actor.bias
+        act = t * self.act_scale + self.act_bias
         return act, logp, (inputs, log_std_raw, std, eps, t)
 
     def _critic_step(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        cfg, L = self.cfg, self.L
+        cfg, K, L = self.cfg, self.seeds, self.L
         B = batch.obs.shape[1]
-        next_obs = batch.next_obs.reshape(L * B, -1)
+        next_obs = batch.next_obs.reshape(K, L * B, -1)
         self._actor_low = self._low(self.actor, self.actor_flat)
         next_act, next_logp, _ = self._sample(next_obs, self._actor_low)  # fresh a' per batch
-        x2 = torch.cat([next_obs, next_act], -1).view(L, B, -1).repeat_interleave(2, dim=0)
+        x2 = torch.cat([next_obs, next_act], -1).view(K * L, B, -1).repeat_interleave(2, dim=0)
         target_low = self._low(self.target, self.target_flat)
-        q_next = self.target.forward_cached(x2, target_low)[0].view(L, 2, B).min(1).values
-        y = batch.rew + cfg.gamma * (1.0 - batch.done) * (q_next - cfg.alpha * next_logp.view(L, B))
-        x = torch.cat([batch.obs, batch.act], -1).repeat_interleave(2, dim=0)  # [2L, B, d]
+        q_next = self.target.forward_cached(x2, target_low)[0].view(K * L, 2, B).min(1).values
+        y = batch.rew + cfg.gamma * (1.0 - batch.done) * (
+            q_next - cfg.alpha * next_logp.view(K * L, B))
+        x = torch.cat([batch.obs, batch.act], -1).repeat_interleave(2, dim=0)  # [2KL, B, d]
         critic_low = self._low(self.critic, self.critic_flat)
         q, inputs = self.critic.forward_cached(x, critic_low)
-        q = q.view(L, 2, B)
+        q = q.view(K * L, 2, B)
         diff = q - y.unsqueeze(1)
-        loss = diff.pow(2).mean(-1).sum()
+        loss = diff.pow(2).mean(-1).view(K, -1).sum(-1)  # each seed's own loss [K]
         if cfg.q_penalty:
-            loss = loss - cfg.q_penalty * q.mean(-1).sum()
+            loss = loss - cfg.q_penalty * q.mean(-1).view(K, -1).sum(-1)
         dq = (2.0 * diff - cfg.q_penalty) / B
-        self.critic.backward_cached(inputs, dq.view(2 * L, B, 1), self._critic_grads, critic_low,
-                                    need_input=False)
+        self.critic.backward_cached(inputs, dq.view(2 * K * L, B, 1), self._critic_grads,
+                                    critic_low, need_input=False)
         adam_step(self.critic_opt, self.critic_flat, self.critic_grad)
         return loss, q
 
     def _actor_step(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        cfg, L = self.cfg, self.L
-        B, obs_dim = obs.shape
+        cfg, K, L = self.cfg, self.seeds, self.L
+        _, B, obs_dim = obs.shape
         act, logp, (inputs, log_std_raw, std, eps, t) = self._sample(obs, self._actor_low)
-        x = torch.cat([obs, act], -1).expand(2 * L, B, -1)
+        x = torch.cat([obs, act], -1).unsqueeze(1).expand(K, 2 * L, B, -1).reshape(2 * K * L, B, -1)
         critic_low = self._low(self.critic, self.critic_flat)  # the critics just stepped
         q, critic_inputs = self.critic.forward_cached(x, critic_low)
-        q_min, which = q.view(L, 2, B).min(1)  # [L, B]
-        mean = q_min.mean(0)
+        q_min, which = q.view(K, L, 2, B).min(2)  # [K, L, B]
+        mean = q_min.mean(1, keepdim=True)
         dq_min = torch.full_like(q_min, 1.0 / L)  # dQ_opt / dq_min
-        q_opt, q_std = mean, torch.zeros((), device=obs.device)
+        q_opt, q_std = mean, torch.zeros(K, device=obs.device)
         if L > 1:
-            std_q = q_min.std(0)
-            q_std = std_q.mean()
+            std_q = q_min.std(1, keepdim=True)
+            q_std = std_q.mean((1, 2))
             if cfg.kappa != 0.0 and cfg.clip > 0.0:
                 q_opt = mean + cfg.kappa * std_q.clamp(0.0, cfg.clip)
                 inside = (std_q <= cfg.clip).to(q.dtype)  # where the clamp passes gradient
                 dq_min = dq_min + cfg.kappa * inside * (q_min - mean) / ((L - 1) * std_q)
-        loss = (cfg.alpha * logp - q_opt).mean()
+        loss = (cfg.alpha * logp - q_opt.squeeze(1)).mean(-1)  # [K]
         # into the critics (frozen) to reach the action: the min routes to the chosen twin
-        dq = torch.zeros(L, 2, B, dtype=q.dtype, device=q.device)
-        dq.scatter_(1, which.unsqueeze(1), (-dq_min / B).unsqueeze(1))
-        dx = self.critic.backward_cached(critic_inputs, dq.view(2 * L, B, 1), None, critic_low)
-        d_act = dx[..., obs_dim:].sum(0)
+        dq = torch.zeros(K, L, 2, B, dtype=q.dtype, device=q.device)
+        dq.scatter_(2, which.unsqueeze(2), (-dq_min / B).unsqueeze(2))
+        dx = self.critic.backward_cached(critic_inputs, dq.view(2 * K * L, B, 1), None, critic_low)
+        d_act = dx[..., obs_dim:].unflatten(0, (K, 2 * L)).sum(1)  # [K, B, act]
         # through tanh and the box, plus alpha * d logp: logp's tanh term has d/du = 2 tanh(u)
-        du = d_act * self.actor.scale * (1 - t * t) + (cfg.alpha / B) * 2 * t
+        du = d_act * self.act_scale * (1 - t * t) + (cfg.alpha / B) * 2 * t
         d_log_std = (du * std * eps - cfg.alpha / B) * (
             (log_std_raw >= LOG_STD_MIN) & (log_std_raw <= LOG_STD_MAX))
-        self.actor.backward_cached(inputs, torch.cat([du, d_log_std], -1), self._actor_grads,
-                                   self._actor_low)
+        self._actor_backward(inputs, torch.cat([du, d_log_std], -1), self._actor_low)
         adam_step(self.actor_opt, self.actor_flat, self.actor_grad)
         return loss, q_std
 
