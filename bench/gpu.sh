@@ -8,3 +8,4 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 SOAR_REQUIRE_CUDA=1 "$PY" -m pytest -q -m cuda tests
 "$PY" bench/critic_update.py --device cuda --seconds 5 --precision bf16
 "$PY" bench/iteration.py --device cuda
+"$PY" bench/packing.py --device cuda --cores 1
