@@ -7,18 +7,24 @@ import functools
 import json
 import math
 import os
+import shlex
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from soar_core.envs import ENVIRONMENTS, TABULAR_ENVS, env_info
 from soar_core.errors import SoarError, UsageError
-from soar_core.experts import DEFAULT_ROOT, read_meta
-from soar_core.methods import METHODS, algorithm_names, parse_algo
+from soar_core.paths import default_expert_root
+
+# Only what --help needs is imported here (torch, gymnasium and numpy take a second to import):
+# each command imports the rest of soar_core when it runs.
+DEFAULT_ROOT = default_expert_root()
+PAPER_MAIN_ENVS = ("Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5")  # its main figure
+PAPER_EXPERT_ENVS = (*PAPER_MAIN_ENVS, "HalfCheetah-v5")  # every env it trained an expert for
+EXPERT_STEPS_PER_S = 150  # SAC training steps a second on one core here (bench: 1M in ~1.9 h)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="soar: run, sweep and report optimistic imitation learning (IL-SOAR).")
@@ -86,6 +92,11 @@ def finite(value: float | None, name: str) -> None:
         raise UsageError(f"--{name} must be a finite number, got {value}")
 
 
+def _show(v: Any) -> str:
+    return "-".join(map(str, v)) if isinstance(v, (tuple, list)) else f"{v:g}" \
+        if isinstance(v, float) else str(v)
+
+
 def parse_seeds(text: str) -> list[int]:
     """`10` -> seeds 0..9; `3,7` -> exactly those."""
     values = parse_list(text, int, "seeds")
@@ -116,7 +127,9 @@ def positive(values: list | None, name: str, strict: bool = True,
 @one_line_errors
 def run(
     algos: Annotated[str, typer.Option(help="comma-separated, e.g. ml-irl,ml-irl+soar")],
-    envs: Annotated[str, typer.Option(help="comma-separated Gymnasium ids")],
+    envs: Annotated[str | None, typer.Option(
+        help="comma-separated Gymnasium ids (default: the paper's main benchmark, "
+             "Hopper-v5,Walker2d-v5,Ant-v5,Humanoid-v5)")] = None,
     seeds: Annotated[str, typer.Option(help="a count (10 = seeds 0..9) or a list (3,7)")] = "1",
     steps: Annotated[int | None, typer.Option(help="policy-phase env steps per run")] = None,
     experts: Annotated[str, typer.Option(help="expert demonstrations (list = grid axis)")] = "16",
@@ -128,6 +141,10 @@ def run(
              "learned only")] = "learned",
     precision: Annotated[str, typer.Option(
         help="fp32 | bf16 (hidden-layer matmuls in bfloat16; list = grid axis)")] = "fp32",
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="any hyperparameter KEY=V1,V2,... (dotted: sac.kappa=0.5,1,2, "
+                      "method.reward_lr=1e-3, loop.eval_episodes=10; repeatable; each list a "
+                      "grid axis). `soar show RUN_DIR` lists a run's keys")] = None,
     backend: Annotated[str, typer.Option(
         help="local (processes on this machine) | slurm (one job array) | debug (in-process)")
     ] = "local",
@@ -166,11 +183,21 @@ def run(
              "notebook's) | fixed (1/(1-gamma) steps)")] = "geometric",
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""
-    if "tabular-hard" in (envs or "").split(","):
+    os.environ["SOAR_COMMAND"] = shlex.join(["soar", *sys.argv[1:]])  # for provenance.json
+    if envs is None:
+        envs = ",".join(PAPER_MAIN_ENVS)
+        err.print(f"--envs not given: the paper's main benchmark ({envs})", highlight=False)
+    if "tabular-hard" in envs.split(","):
+        if set_:
+            raise UsageError("--set is for the deep methods; the tabular experiment has its own "
+                             "options (soar run --help)")
         return _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta,
                             n_actions, epsilon, gamma, iterations, trajectory)
     from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, Task, parse_sbatch
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
+    from soar_core.envs import env_info
+    from soar_core.methods import parse_algo
+    from soar_core.overrides import parse_set
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -208,18 +235,23 @@ def run(
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
                        out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
-                       parse_list(precision, str, "precision"))
+                       parse_list(precision, str, "precision"), parse_set(set_))
     if dry_run:
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
+        changed = any(j.changed for j in jobs)
         for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
-                    "run"):
+                    *(["--set (differs from the preset)"] if changed else []), "run"):
             t.add_column(col)
         for j in jobs:
             c = j.cfg
+            diff = [" ".join(f"{k}={_show(v)}" for k, v in j.changed.items())] if changed else []
             t.add_row(c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
-                      f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", c.dirname())
+                      f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
+                      c.dirname())
         out.print(t)
         out.print(f"{len(jobs)} jobs")
+        for line in missing_experts(jobs, expert_dir):
+            err.print(f"[yellow]missing:[/yellow] {line}", highlight=False, soft_wrap=True)
         if seeds_per_job > 1:
             from soar_cli.sweep import packs_of
 
@@ -247,6 +279,23 @@ def run(
                         f"elsewhere: `soar status {out_dir}`)")
     if problems:
         raise SoarError("; ".join(problems))
+
+
+def missing_experts(jobs: list, expert_dir: Path) -> list[str]:
+    """One line per env whose demonstrations are missing or unusable for the jobs planned."""
+    from soar_core.runs import check_expert
+
+    lines, seen = [], set()
+    for j in jobs:
+        key = (j.cfg.env, j.cfg.experts)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            check_expert(j.cfg, expert_dir)
+        except SoarError as e:
+            lines.append(str(e))
+    return lines
 
 
 def _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta, n_actions,
@@ -311,6 +360,7 @@ def collect_experts(
     """
     from soar_cli.sweep import BACKENDS
     from soar_core.collect import RichProgress, collect_expert
+    from soar_core.envs import env_info
     from soar_core.experts import dataset_dir, load_expert, meta_warnings
 
     if backend not in BACKENDS:
@@ -318,8 +368,23 @@ def collect_experts(
     if backend not in ("local", "debug"):
         raise UsageError(f"collect-experts supports --backend local or debug for now, "
                          f"got '{backend}'")
-    if envs is None:
-        raise UsageError("--envs (or --env) is required")
+    if envs is None and import_paths:
+        raise UsageError("--import needs --env")
+    if envs is None:  # the paper's experts that are not there yet
+        from soar_core.collect import expert_steps
+
+        todo = [e for e in PAPER_EXPERT_ENVS
+                if force or not (dataset_dir(e, out_dir) / "demos.npz").exists()]
+        if not todo:
+            out.print(f"every paper expert is in {out_dir} "
+                      f"({', '.join(PAPER_EXPERT_ENVS)}); --force re-collects them")
+            return
+        hours = sum(steps or expert_steps(e) for e in todo) / EXPERT_STEPS_PER_S / 3600
+        err.print(f"--envs not given: training the paper's missing experts one after the "
+                  f"other: {', '.join(f'{e} ({(steps or expert_steps(e)):,} steps)' for e in todo)}"
+                  f"; roughly {hours:.0f} h on one core of this kind of CPU (a re-run resumes)",
+                  highlight=False, soft_wrap=True)
+        envs = ",".join(todo)
     if steps is not None and steps <= 0:
         raise UsageError(f"--steps must be positive, got {steps}")
     if episodes is not None and episodes <= 0:
@@ -389,6 +454,9 @@ def collect_experts(
 
 # --------------------------------------------------------------------------------- list
 def expert_entries(root: Path) -> list[dict]:
+    from soar_core.envs import ENVIRONMENTS
+    from soar_core.experts import read_meta
+
     rows = []
     for env in ENVIRONMENTS:
         try:
@@ -421,6 +489,8 @@ def list_(
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
     from soar_core.config import env_preset
+    from soar_core.envs import ENVIRONMENTS, TABULAR_ENVS
+    from soar_core.methods import METHODS, algorithm_names
     from soar_core.reference import reference_info
 
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
@@ -538,6 +608,66 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
     c = print_outcome(out, dirs, f"{results}", alive=slurm_jobs_alive(dirs))
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
+
+
+# --------------------------------------------------------------------------------- show
+@app.command()
+@one_line_errors
+def show(run_dir: Annotated[Path, typer.Argument(help="a run's folder")]) -> None:
+    """A run's whole resolved configuration (the keys `--set` takes), its state and provenance."""
+    from soar_core.results import CONFIG, read_json_object, read_status
+
+    cfg = read_json_object(run_dir / CONFIG)
+    if cfg is None:
+        raise SoarError(f"{run_dir} is not a run folder (no readable {CONFIG})")
+    t = Table(title=f"{run_dir.name}", show_header=True)
+    t.add_column("key")
+    t.add_column("value")
+    for section in ("", "sac", "loop", "method"):
+        values = cfg.get(section, {}) if section else {k: v for k, v in cfg.items()
+                                                       if not isinstance(v, dict)}
+        for k, v in values.items():
+            t.add_row(f"{section}.{k}" if section else k, _show(v))
+    out.print(t)
+    st = read_status(run_dir)
+    out.print(f"state: {st.get('state', 'unknown')}"
+              + (f", final det return {st['final_det_return']:.1f}"
+                 if isinstance(st.get("final_det_return"), float) else "")
+              + (f", error: {st['error']}" if st.get("error") else ""), highlight=False)
+    prov = read_json_object(run_dir / "provenance.json")
+    if prov:
+        git = prov.get("git") or {}
+        attempts = prov.get("attempts") or []
+        last = attempts[-1] if attempts else {}
+        out.print(f"made by soar {prov.get('soar')}"
+                  + (f" at {git.get('commit', '?')[:12]}{' (dirty)' if git.get('dirty') else ''}"
+                     if git else "")
+                  + f", {len(attempts)} attempt(s); last: {last.get('command', '?')} on "
+                    f"{last.get('host', '?')} ({last.get('device', '?')}, "
+                    f"{last.get('threads', '?')} threads), {last.get('started', '?')} to "
+                    f"{last.get('ended', 'now')}", highlight=False, soft_wrap=True)
+        if prov.get("expert_data"):
+            e = prov["expert_data"]
+            out.print(f"expert data: {e.get('path')} (sha256 {e.get('sha256_12')}, expert "
+                      f"{e.get('expert_return')}, random {e.get('random_return')})",
+                      highlight=False, soft_wrap=True)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from soar_core.provenance import git_state, version
+
+        git = git_state()
+        where = f" (git {git['commit'][:12]}{', dirty' if git['dirty'] else ''})" if git else ""
+        print(f"soar {version()}{where}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="print soar's version and exit")
+        ] = False) -> None:
+    """soar: run, sweep and report optimistic imitation learning (IL-SOAR)."""
 
 
 def main() -> None:

@@ -15,8 +15,9 @@ import itertools
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -34,10 +35,11 @@ from soar_cli.backends import (
     slurm_jobs_alive,
 )
 from soar_core.config import RunConfig
-from soar_core.errors import UsageError
+from soar_core.errors import SoarError, UsageError
 from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
+from soar_core.overrides import apply, check_keys, differences
 from soar_core.results import CONFIG, atomic_write_text, read_curve, read_status, write_status
 from soar_core.runs import check_expert, is_done, resolve
 
@@ -50,16 +52,22 @@ FULL_TABLE_MAX = 40  # bigger sweeps list only the runs that are not done
 class Job:
     cfg: RunConfig
     run_dir: Path
+    changed: dict[str, Any] = field(default_factory=dict)  # --set values unlike the preset's
 
 
 def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int | None,
                 experts: list[int], critics: list[int] | None, clips: list[float] | None,
                 out: Path, device: str = "auto", expert_root: Path = Path("expert_data"),
                 critic_rewards: list[str] | None = None,
-                precisions: list[str] | None = None) -> list[Job]:
+                precisions: list[str] | None = None,
+                sets: list[tuple[str, list[str]]] | None = None) -> list[Job]:
     """Every grid point once; the L and sigma axes multiply +soar methods only, the
     critic-reward axis the methods it applies to (others run `learned` only; asking only for
-    `env` on such a method is an error)."""
+    `env` on such a method is an error); each `--set` key's values are one more axis."""
+    sets = sets or []
+    check_keys(sets, algos)
+    assignments = [dict(zip([k for k, _ in sets], combo, strict=True))
+                   for combo in itertools.product(*[values for _, values in sets])]
     jobs: dict[str, Job] = {}
     critic_rewards = critic_rewards or ["learned"]
     for algo in algos:
@@ -70,9 +78,12 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
                 envs, seeds, experts, rewards, precisions or ["fp32"]):
             for L in (critics or [None]) if a.soar else [None]:
                 for clip in (clips or [None]) if a.soar else [None]:
-                    cfg = resolve(algo, env, seed, steps, n_exp, L, clip, device, expert_root,
-                                  reward, precision)
-                    jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname()))
+                    preset = resolve(algo, env, seed, steps, n_exp, L, clip, device,
+                                     expert_root, reward, precision)
+                    for assignment in assignments:
+                        cfg = apply(preset, assignment)
+                        jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname(),
+                                                          differences(cfg, preset)))
     return list(jobs.values())
 
 
@@ -219,10 +230,27 @@ def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: 
     console = console or Console(stderr=True)
     slurm = slurm or SlurmOptions()
     checked: set[tuple[str, int]] = set()
-    for job in jobs:  # fail fast on missing/corrupt expert data, before anything starts
+    missing: dict[str, str] = {}  # env -> why: every env is named before anything starts
+    for job in jobs:
         key = (job.cfg.env, job.cfg.experts)
-        if key not in checked and check_expert(job.cfg, expert_root):
-            checked.add(key)
+        if key in checked or job.cfg.env in missing:
+            continue
+        try:
+            if check_expert(job.cfg, expert_root):
+                checked.add(key)
+        except SoarError as e:
+            missing[job.cfg.env] = str(e)
+    if len(missing) == 1:
+        raise SoarError(next(iter(missing.values())))
+    absent = [e for e, why in missing.items() if why.startswith("no expert data")]
+    if missing and len(absent) == len(missing):
+        raise SoarError(f"no expert data for {', '.join(absent)} in {expert_root}: make it with "
+                        f"`soar collect-experts --envs {','.join(absent)}`")
+    if missing:
+        make = (f"; make the missing ones with `soar collect-experts --envs {','.join(absent)}`"
+                if absent else "")
+        raise SoarError(f"expert data unusable for {len(missing)} envs: "
+                        + "; ".join(f"{e}: {why}" for e, why in missing.items()) + make)
     for env in sorted({env for env, _ in checked}):  # usable data whose scores look wrong
         for w in expert_warnings(env, expert_root):
             console.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from soar_core.errors import UsageError
+from soar_core.errors import UsageError, did_you_mean
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,9 @@ def env_info(env_id: str) -> EnvInfo:
     try:
         return ENVIRONMENTS[env_id]
     except KeyError:
-        known = ", ".join(list(ENVIRONMENTS) + list(TABULAR_ENVS))
-        raise UsageError(f"unknown environment '{env_id}' (known: {known})") from None
+        names = list(ENVIRONMENTS) + list(TABULAR_ENVS)
+        raise UsageError(f"unknown environment '{env_id}'{did_you_mean(env_id, names)} "
+                         f"(known: {', '.join(names)})") from None
 
 
 def make_env(env_id: str) -> gym.Env:

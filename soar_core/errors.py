@@ -11,3 +11,11 @@ class UsageError(SoarError):
     """Bad command-line input (unknown name, impossible value): exit code 2."""
 
     exit_code = 2
+
+
+def did_you_mean(word: str, options: list[str] | tuple[str, ...]) -> str:
+    """" (did you mean 'x'?)" for the nearest of `options`, or "" when none is close."""
+    import difflib
+
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""

@@ -47,6 +47,7 @@ import numpy as np
 
 from soar_core.envs import ENVIRONMENTS
 from soar_core.errors import SoarError
+from soar_core.paths import default_expert_root
 from soar_core.rollout import Episodes
 
 ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated",
@@ -54,7 +55,7 @@ ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated
 DTYPES = {"observations": np.float32, "actions": np.float32, "next_observations": np.float32,
           "rewards": np.float32, "terminated": np.bool_, "episode_lengths": np.int64}
 RETURN_SOURCES = ("rollouts", "argument", "file", "rewards", "replay", "unknown")
-DEFAULT_ROOT = Path("expert_data")
+DEFAULT_ROOT = default_expert_root()  # see soar_core.paths: found from any folder
 
 
 @dataclass

@@ -176,6 +176,8 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
                     cfg = _read_config(f.parent / "config.json")
                     if cfg and "run_id" in df.columns and len(df["run_id"].dropna()):
                         configs[str(df["run_id"].dropna().iloc[0])] = cfg
+                    for key, value in _run_scores(f.parent / "provenance.json").items():
+                        df[key] = value
                 frames.append(df)
     if not frames:
         return pd.DataFrame(columns=list(REQUIRED_COLUMNS)), warnings
@@ -186,6 +188,17 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
     ]
     df = pd.concat(frames, ignore_index=True, sort=False)
     return _clean(df, warnings, configs), warnings
+
+
+def _run_scores(path: Path) -> dict[str, float]:
+    """The expert and random scores of the data a run trained on, from its provenance.json."""
+    try:
+        expert = json.loads(path.read_text()).get("expert_data") or {}
+        out = {k: float(expert[k]) for k in ("expert_return", "random_return")
+               if expert.get(k) is not None}
+    except Exception:  # noqa: BLE001 - optional information
+        return {}
+    return out if "expert_return" in out else {}
 
 
 def _read_config(path: Path) -> dict[str, Any] | None:
@@ -316,6 +329,19 @@ def _resolve_scores(
             if env in envs and pd.notna(e):
                 scores[env] = (float(e), float(r) if pd.notna(r) else float("nan"))
                 sources[env] = f"--scores {sf.name}"
+    if frame is not None and len(frame) and "expert_return" in frame.columns:
+        for env in envs:
+            if env in scores:
+                continue
+            rows = frame[frame["env"] == env]
+            e = pd.to_numeric(rows["expert_return"], errors="coerce").dropna()
+            if "random_return" in rows.columns:
+                r = pd.to_numeric(rows["random_return"], errors="coerce").dropna()
+            else:
+                r = pd.Series(dtype=float)
+            if len(e):
+                scores[env] = (float(e.median()), float(r.median()) if len(r) else float("nan"))
+                sources[env] = "the runs (their provenance.json or rows)"
     for env in envs:
         if env in scores:
             continue
@@ -330,19 +356,6 @@ def _resolve_scores(
                     sources[env] = str(meta)
             except Exception as exc:  # noqa: BLE001
                 warnings.append(f"{meta}: unusable ({type(exc).__name__}: {exc})")
-    if frame is not None and len(frame) and "expert_return" in frame.columns:
-        for env in envs:
-            if env in scores:
-                continue
-            rows = frame[frame["env"] == env]
-            e = pd.to_numeric(rows["expert_return"], errors="coerce").dropna()
-            if "random_return" in rows.columns:
-                r = pd.to_numeric(rows["random_return"], errors="coerce").dropna()
-            else:
-                r = pd.Series(dtype=float)
-            if len(e):
-                scores[env] = (float(e.median()), float(r.median()) if len(r) else float("nan"))
-                sources[env] = "result rows"
     return scores, sources, warnings
 
 
@@ -352,8 +365,9 @@ def load_scores(
     scores_file: Path | None = None,
     frame: pd.DataFrame | None = None,
 ) -> dict[str, tuple[float, float]]:
-    """env -> (expert_return, random_return); ``scores_file`` overrides ``EXPERT_DIR/<env>/
-    meta.json``, which overrides expert/random columns carried by the result rows. Envs with no
+    """env -> (expert_return, random_return); ``scores_file`` overrides the scores the runs carry
+    (their provenance.json, or expert/random columns of imported rows), which override
+    ``EXPERT_DIR/<env>/meta.json``. Envs with no
     score are absent; random_return may be NaN (then only ``expert`` normalisation applies)."""
     return _resolve_scores(envs, expert_dir, scores_file, frame)[0]
 

@@ -15,6 +15,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import torch
+
+from soar_core import provenance
 from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError
@@ -235,9 +238,15 @@ def _begin(cfg: RunConfig, d: Path, info: dict[str, Any]) -> str:
     return f" ({where})" if where else ""
 
 
-def _log_start(trainer: Trainer, d: Path, info: dict[str, Any], where: str,
-               packed: str = "") -> None:
-    """log.txt: a fresh start, or a resume and from where; `info` learns `resumed_from`."""
+def _log_start(trainer: Trainer, d: Path, info: dict[str, Any], where: str, expert_root: Path,
+               packed_with: list[int] | None = None) -> None:
+    """log.txt: a fresh start, or a resume and from where; `info` learns `resumed_from`;
+    provenance.json: this attempt."""
+    device = str(trainer.device)
+    if trainer.device.type == "cuda":
+        device += f" ({torch.cuda.get_device_name(trainer.device)})"
+    provenance.start(d, trainer.cfg, expert_root, device, torch.get_num_threads(), packed_with)
+    packed = f", packed with seeds {', '.join(map(str, packed_with))}" if packed_with else ""
     for note in trainer.notes:
         log_event(d, note)
     if trainer.rows or trainer.partial:  # a checkpoint was found: the curve goes on
@@ -256,6 +265,7 @@ def _record_interrupted(d: Path, e: Interrupted, why: str | None, info: dict[str
     log_event(d, f"{why or f'{name} received'}: checkpointed at {e.where}; the same `soar run` "
                  f"(or the requeued job) resumes from there")
     write_status(d, "pending", interrupted=name, **info)
+    provenance.finish(d, "interrupted")
 
 
 def _record_failed(d: Path, e: BaseException, info: dict[str, Any]) -> None:
@@ -263,12 +273,14 @@ def _record_failed(d: Path, e: BaseException, info: dict[str, Any]) -> None:
     msg = str(e) if isinstance(e, SoarError) else f"{type(e).__name__}: {e}"
     write_status(d, "failed", error=msg.splitlines()[0] if msg else type(e).__name__,
                  log=str(d / LOG), **info)
+    provenance.finish(d, "failed")
 
 
 def _record_done(d: Path, df: Any, info: dict[str, Any]) -> None:
     final = float(df["det_return"].iloc[-1])
     write_status(d, "done", final_det_return=final, rows=len(df), finished=time.time(), **info)
     log_event(d, f"done: {len(df)} iterations, final det return {final:.1f}")
+    provenance.finish(d, "done")
 
 
 def _pass_on(e: Interrupted, previous: dict[int, Any]) -> None:
@@ -298,7 +310,7 @@ def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAU
     try:
         verify_expert_data(cfg, Path(expert_root))
         trainer = Trainer(cfg, d, Path(expert_root))
-        _log_start(trainer, d, info, where)
+        _log_start(trainer, d, info, where, Path(expert_root))
         with deferred_stop_signals(trainer) as previous, stop_when_orphaned(trainer, owner):
             df = trainer.run()
     except Interrupted as e:  # checkpointed; resumable by the next `soar run` or the requeue
@@ -337,9 +349,9 @@ def execute_packed(cfg_dicts: list[dict[str, Any]], run_dirs: list[str],
                 log_event(d, f"not packed ({e}): the seeds run one after the other")
             return {r: execute(c, r, expert_root, info, owner)
                     for c, r in zip(cfg_dicts, run_dirs, strict=True)}
-        seeds = ", ".join(str(c.seed) for c in cfgs)
+        seeds = [c.seed for c in cfgs]
         for t, d, i, w in zip(trainer.trainers, dirs, infos, wheres, strict=True):
-            _log_start(t, d, i, w, packed=f", packed with seeds {seeds}")
+            _log_start(t, d, i, w, Path(expert_root), packed_with=seeds)
 
         def failed(k: int, e: Exception) -> None:
             _record_failed(dirs[k], e, infos[k])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from soar_core.errors import UsageError
+from soar_core.errors import UsageError, did_you_mean
 from soar_core.methods.base import Method
 from soar_core.methods.bc import BC
 from soar_core.methods.csil import CSIL
@@ -42,7 +42,8 @@ def parse_algo(name: str) -> Algo:
     base = ALIASES.get(base, base)
     if base not in METHODS:
         known = ", ".join(algorithm_names())
-        raise UsageError(f"unknown algorithm '{raw}' (known: {known})")
+        hint = did_you_mean(raw, algorithm_names() + list(ALIASES))
+        raise UsageError(f"unknown algorithm '{raw}'{hint} (known: {known})")
     method = METHODS[base]
     if soar and not method.soar_applies:
         reason = method.soar_refusal or "it trains no SAC critics to ensemble"

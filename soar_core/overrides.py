@@ -1,0 +1,134 @@
+"""`--set KEY=V1,V2,...`: any hyperparameter of a resolved run, by its dotted name, as a grid axis.
+
+Keys name a field of the run's configuration: `sac.<field>` (SACConfig), `loop.<field>`
+(LoopConfig) or `method.<field>` (the method's own Config, e.g. `method.reward_lr`). Values are
+converted to the field's type (a tuple of ints is written `64-64`); an unknown key is an error
+that names the nearest valid one, and so is a key the chosen method does not have. Three fields
+have their own options (`--critics`, `--clip`, `--precision`) and are refused here, so that a
+grid has one spelling for them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from soar_core.config import LoopConfig, RunConfig
+from soar_core.errors import UsageError, did_you_mean
+from soar_core.methods import parse_algo
+from soar_core.sac import SACConfig
+
+OWN_OPTIONS = {"sac.critics": "--critics", "sac.clip": "--clip", "sac.precision": "--precision"}
+AT_LEAST_ONE = {"sac.batch_size", "sac.buffer_size", "loop.iteration_steps", "loop.rollouts",
+                "loop.eval_episodes", "loop.horizon", "loop.checkpoint_every",
+                "method.reward_steps", "method.bc_epochs", "method.bc_batch"}
+UNIT_INTERVAL = {"sac.gamma", "sac.polyak"}
+
+
+def fields_of(algo: str) -> dict[str, dataclasses.Field]:
+    """Every settable key of `algo`'s runs -> its dataclass field."""
+    out = {f"sac.{f.name}": f for f in dataclasses.fields(SACConfig)}
+    out |= {f"loop.{f.name}": f for f in dataclasses.fields(LoopConfig)}
+    out |= {f"method.{f.name}": f for f in dataclasses.fields(parse_algo(algo).method.Config)}
+    return {k: v for k, v in out.items() if k not in OWN_OPTIONS}
+
+
+def parse_set(items: list[str] | None) -> list[tuple[str, list[str]]]:
+    """`["sac.kappa=0.5,1,2", ...]` -> [("sac.kappa", ["0.5", "1", "2"]), ...] (syntax only)."""
+    out: list[tuple[str, list[str]]] = []
+    for item in items or []:
+        key, sep, values = item.partition("=")
+        key = key.strip()
+        raw = [v.strip() for v in values.split(",")]
+        if not sep or not key or not all(raw):
+            raise UsageError(f"--set expects KEY=V1,V2,... (e.g. sac.kappa=0.5,1,2), got '{item}'")
+        if key in OWN_OPTIONS:
+            raise UsageError(f"--set {key}: use {OWN_OPTIONS[key]} for it")
+        if key in {k for k, _ in out}:
+            raise UsageError(f"--set {key} given twice: put all its values in one list")
+        out.append((key, raw))
+    return out
+
+
+def check_keys(sets: list[tuple[str, list[str]]], algos: list[str]) -> None:
+    """Every key exists for every chosen method, and every value converts: fail before any run."""
+    for algo in algos:
+        valid = fields_of(algo)
+        for key, values in sets:
+            if key not in valid:
+                if key.startswith("method.") and any(key in fields_of(a) for a in algos):
+                    raise UsageError(f"--set {key}: {parse_algo(algo).name} has no such "
+                                     f"hyperparameter (it would be ignored)")
+                raise UsageError(f"--set: unknown key '{key}'{did_you_mean(key, list(valid))} "
+                                 f"(keys: sac.*, loop.*, method.*; `soar show RUN_DIR` lists a "
+                                 f"run's)")
+            for v in values:
+                convert(key, valid[key], v)
+
+
+def convert(key: str, f: dataclasses.Field, raw: str) -> Any:
+    """`raw` as the field's type, with range checks that catch typos."""
+    kind = str(f.type)
+    try:
+        if kind.startswith("tuple"):
+            value: Any = tuple(int(x) for x in raw.replace("x", "-").split("-"))
+            if not value or min(value) < 1:
+                raise ValueError
+        elif kind == "bool":
+            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError
+            value = raw.lower() in ("true", "1", "yes")
+        elif kind == "int":
+            number = float(raw)
+            if not number.is_integer():
+                raise ValueError
+            value = int(number)
+        elif kind == "float":
+            value = float(raw)
+            if not math.isfinite(value):
+                raise ValueError
+        else:
+            value = raw
+    except ValueError:
+        want = {"int": "an integer", "float": "a finite number", "bool": "true or false"}.get(
+            kind, "sizes like 64-64" if kind.startswith("tuple") else kind)
+        raise UsageError(f"--set {key}={raw}: expected {want}") from None
+    low = 1 if key in AT_LEAST_ONE else 0
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
+        raise UsageError(f"--set {key}={raw}: must be >= {low}")
+    if key in UNIT_INTERVAL and value > 1:
+        raise UsageError(f"--set {key}={raw}: must be in [0, 1]")
+    if key.endswith("_lr") and value == 0:
+        raise UsageError(f"--set {key}={raw}: a learning rate must be positive")
+    return value
+
+
+def apply(cfg: RunConfig, assignment: dict[str, str]) -> RunConfig:
+    """A copy of cfg with each `key: raw value` set (keys checked by `check_keys`)."""
+    valid = fields_of(cfg.algo)
+    sac, loop, method = dataclasses.asdict(cfg.sac), dataclasses.asdict(cfg.loop), dict(cfg.method)
+    sections = {"sac": sac, "loop": loop, "method": method}
+    for key, raw in assignment.items():
+        section, name = key.split(".", 1)
+        sections[section][name] = convert(key, valid[key], raw)
+    sac["hidden"] = tuple(sac["hidden"])
+    return dataclasses.replace(cfg, sac=SACConfig(**sac), loop=LoopConfig(**loop), method=method)
+
+
+def differences(cfg: RunConfig, preset: RunConfig) -> dict[str, Any]:
+    """The dotted fields whose values differ between two configs of one run (for --dry-run)."""
+    flat = _flatten(cfg.to_dict())
+    ref = _flatten(preset.to_dict())
+    return {k: v for k, v in flat.items() if ref.get(k) != v and k.split(".")[0] in
+            ("sac", "loop", "method")}
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _flatten(v, f"{prefix}{k}.")
+        else:
+            out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+    return out

@@ -1,0 +1,172 @@
+"""Hyperparameters as data (issue 14): `--set` axes, pinned run ids, provenance, expert data
+found from any folder, the design card's commands, and a CLI that answers fast."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from conftest import EXPERTS, ROOT, tiny_job
+from typer.testing import CliRunner
+
+from soar_cli.app import app
+from soar_cli.sweep import expand_grid, run_sweep
+from soar_core import paths
+from soar_core.errors import UsageError
+from soar_core.overrides import apply, parse_set
+from soar_core.report import load_results
+from soar_core.runs import resolve
+
+runner = CliRunner()
+
+
+def soar(*args: str):
+    return runner.invoke(app, list(args))
+
+
+# -------------------------------------------------------------------------- stable run ids
+# Ids of finished runs that ship in docs/reference-study/ (and of runs without demonstrations):
+# a new hyperparameter whose default keeps today's behaviour must leave every one of them alone
+# (list it in config.ID_NEUTRAL); a change of meaning bumps config.SCHEMA_VERSION instead.
+PINNED = {
+    ("ml-irl", "Hopper-v5", 0, 100_000, "env"): "6dafd38f88f0",
+    ("ml-irl", "Hopper-v5", 0, 100_000, "learned"): "ae0357d8b5af",
+    ("ml-irl+soar", "Hopper-v5", 0, 100_000, "env"): "d5bbd3bcc0df",
+    ("ml-irl+soar", "Hopper-v5", 1, 100_000, "learned"): "d9c7925d960e",
+    ("sac", "Walker2d-v5", 3, 50_000, "env"): "bcb62f1e18e1",
+}
+
+
+@pytest.mark.parametrize("point", sorted(PINNED))
+def test_run_ids_of_existing_configurations_are_pinned(point) -> None:
+    algo, env, seed, steps, reward = point
+    assert resolve(algo, env, seed, steps, expert_root=EXPERTS,
+                   critic_reward=reward).run_id() == PINNED[point]
+
+
+def test_the_pinned_ids_name_the_shipped_study_folders() -> None:
+    shipped = {p.name.rsplit("__", 1)[1] for p in (ROOT / "docs/reference-study/runs").glob("H*")}
+    assert {v for k, v in PINNED.items() if k[0] != "sac"} <= shipped
+
+
+# ---------------------------------------------------------------------------------- --set
+def test_set_values_are_typed_and_land_in_the_config() -> None:
+    cfg = resolve("ml-irl+soar", "Hopper-v5", 0, 10_000, expert_root=EXPERTS)
+    new = apply(cfg, {"sac.kappa": "0.5", "loop.eval_episodes": "10",
+                      "method.reward_hidden": "128-128", "method.reward_steps": "1e1"})
+    assert new.sac.kappa == 0.5 and new.loop.eval_episodes == 10
+    assert new.method["reward_hidden"] == (128, 128) and new.method["reward_steps"] == 10
+    assert cfg.sac.kappa == 1.0 and new.run_id() != cfg.run_id()  # a copy, a new run
+    assert apply(cfg, {"sac.kappa": "1"}).run_id() == cfg.run_id()  # the preset's value: same run
+
+
+def test_set_is_a_grid_axis_and_the_dry_run_shows_what_differs(tmp_path, monkeypatch) -> None:
+    from soar_cli import app as cli
+
+    monkeypatch.setattr(cli.out, "width", 300)
+    jobs = expand_grid(["ml-irl+soar"], ["Hopper-v5"], [0], 10_000, [16], None, None, tmp_path,
+                       expert_root=EXPERTS, sets=parse_set(["sac.kappa=0.5,1,2"]))
+    assert [j.cfg.sac.kappa for j in jobs] == [0.5, 1.0, 2.0]
+    assert [j.changed for j in jobs] == [{"sac.kappa": 0.5}, {}, {"sac.kappa": 2.0}]
+    res = soar("run", "--algos", "ml-irl+soar", "--envs", "Hopper-v5", "--seeds", "2",
+               "--set", "sac.kappa=0.5,1,2", "--set", "loop.eval_episodes=10", "--dry-run",
+               "--out", str(tmp_path))
+    assert res.exit_code == 0, res.output
+    assert "6 jobs" in res.output and "sac.kappa=0.5 loop.eval_episodes=10" in res.output
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "sac.kapa=1"], "unknown key 'sac.kapa' (did you mean 'sac.kappa'?)"),
+    (["--set", "sac.batch_size=0"], "sac.batch_size=0: must be >= 1"),
+    (["--set", "sac.gamma=1.5"], "sac.gamma=1.5: must be in [0, 1]"),
+    (["--set", "sac.batch_size=2.5"], "expected an integer"),
+    (["--set", "method.reward_hidden=64-x"], "expected sizes like 64-64"),
+    (["--set", "sac.critics=2"], "use --critics"),
+    (["--set", "sac.kappa"], "--set expects KEY=V1,V2"),
+    (["--set", "sac.kappa=1", "--set", "sac.kappa=2"], "given twice"),
+    (["--algos", "ml-irl,gail", "--set", "method.reward_lr=1e-3"],
+     "gail has no such hyperparameter"),
+])
+def test_bad_set_values_are_one_line_errors(args, needle) -> None:
+    algos = [] if "--algos" in args else ["--algos", "ml-irl"]
+    res = soar("run", *algos, "--envs", "Hopper-v5", *args, "--dry-run")
+    assert res.exit_code == 2, res.output
+    assert needle in res.output and "Traceback" not in res.output
+    with pytest.raises(UsageError):
+        parse_set(["=1"])
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--algos", "ml-irl+saor", "--envs", "Hopper-v5"], "did you mean 'ml-irl+soar'?"),
+    (["--algos", "ml-irl", "--envs", "Hoper-v5"], "did you mean 'Hopper-v5'?"),
+])
+def test_misspelt_names_get_a_suggestion(args, needle) -> None:
+    res = soar("run", *args, "--dry-run")
+    assert res.exit_code == 2 and needle in res.output
+
+
+# ----------------------------------------------------------------------------- provenance
+def test_every_run_folder_records_its_provenance_and_the_report_uses_its_scores(tmp_path):
+    job = tiny_job(tmp_path, iterations=1)
+    os.environ["SOAR_COMMAND"] = "soar run --the-command"
+    try:
+        run_sweep([job], backend="debug", expert_root=EXPERTS)
+    finally:
+        del os.environ["SOAR_COMMAND"]
+    prov = json.loads((job.run_dir / "provenance.json").read_text())
+    meta = json.loads((EXPERTS / "Pendulum-v1" / "meta.json").read_text())
+    assert prov["run_id"] == job.cfg.run_id() and prov["versions"]["torch"]
+    assert prov["expert_data"]["sha256_12"] == job.cfg.expert_data
+    assert prov["expert_data"]["expert_return"] == meta["expert_return"]
+    (attempt,) = prov["attempts"]
+    assert attempt["command"] == "soar run --the-command" and attempt["state"] == "done"
+    assert attempt["threads"] >= 1 and attempt["device"] == "cpu" and attempt["ended"]
+    if (ROOT / ".git").exists():
+        assert len(prov["git"]["commit"]) == 40 and isinstance(prov["git"]["dirty"], bool)
+    prov["expert_data"] |= {"expert_return": 123.0, "random_return": -7.0}
+    (job.run_dir / "provenance.json").write_text(json.dumps(prov))
+    frame, _ = load_results([tmp_path])
+    assert frame["expert_return"].unique().tolist() == [123.0]
+    show = soar("show", str(job.run_dir))
+    assert show.exit_code == 0 and "sac.kappa" in show.output and "method.reward_lr" in show.output
+    assert "soar run --the-command" in show.output
+
+
+# ------------------------------------------------------- expert data from anywhere, defaults
+def test_expert_data_is_found_from_any_folder(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv(paths.EXPERT_DIR_VAR, raising=False)
+    assert paths.default_expert_root() == ROOT / "expert_data"
+    monkeypatch.setenv(paths.EXPERT_DIR_VAR, str(tmp_path))
+    assert paths.default_expert_root() == tmp_path
+    monkeypatch.delenv(paths.EXPERT_DIR_VAR)
+    out = subprocess.run([sys.executable, "-m", "soar_cli.app", "run", "--algos", "rkl",
+                          "--envs", "Hopper-v5,Walker2d-v5", "--dry-run"], cwd=tmp_path,
+                         capture_output=True, text=True, env={**os.environ, "COLUMNS": "200"})
+    assert out.returncode == 0, out.stderr
+    assert "missing: no expert data for Walker2d-v5" in out.stderr
+    assert "Hopper-v5" not in out.stderr.split("missing:", 1)[1]  # the shipped one is found
+
+
+def test_the_design_cards_run_command_works_as_written(tmp_path) -> None:
+    res = soar("run", "--algos", "rkl,rkl+soar", "--seeds", "10", "--dry-run", "--out",
+               str(tmp_path))
+    assert res.exit_code == 0, res.output
+    assert "80 jobs" in res.output and "the paper's main benchmark" in res.output
+    res = soar("run", "--algos", "rkl", "--seeds", "1", "--out", str(tmp_path / "r"),
+               "--backend", "debug")
+    assert res.exit_code == 1
+    assert "soar collect-experts --envs Walker2d-v5,Ant-v5,Humanoid-v5" in res.output
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").glob("*/curve.parquet"))
+
+
+def test_help_and_version_answer_without_importing_torch() -> None:
+    code = ("import sys; from soar_cli.app import app; "
+            "print(sorted(m for m in ('torch', 'gymnasium', 'numpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    v = subprocess.run([sys.executable, "-m", "soar_cli.app", "--version"], capture_output=True,
+                       text=True, check=True)
+    assert v.stdout.startswith("soar ")
