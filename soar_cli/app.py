@@ -126,7 +126,9 @@ def positive(values: list | None, name: str, strict: bool = True,
 @app.command()
 @one_line_errors
 def run(
-    algos: Annotated[str, typer.Option(help="comma-separated, e.g. ml-irl,ml-irl+soar")],
+    ctx: typer.Context,
+    algos: Annotated[str | None, typer.Option(help="comma-separated, e.g. ml-irl,ml-irl+soar")
+                     ] = None,
     envs: Annotated[str | None, typer.Option(
         help="comma-separated Gymnasium ids (default: the paper's main benchmark, "
              "Hopper-v5,Walker2d-v5,Ant-v5,Humanoid-v5)")] = None,
@@ -169,7 +171,7 @@ def run(
         help="slurm: extra #SBATCH line KEY=VALUE (repeatable), e.g. constraint=v100")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="results folder")] = Path("results"),
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda")] = "auto",
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda | cuda:N")] = "auto",
     dry_run: Annotated[bool, typer.Option(help="print the grid and exit")] = False,
     force: Annotated[bool, typer.Option(help="rerun finished runs")] = False,
     optimism: Annotated[str, typer.Option(help="tabular: mean-std | min")] = "mean-std",
@@ -181,9 +183,30 @@ def run(
     trajectory: Annotated[str, typer.Option(
         help="tabular: critic trajectory length, geometric (stop w.p. 1-gamma, the public "
              "notebook's) | fixed (1/(1-gamma) steps)")] = "geometric",
+    study: Annotated[Path | None, typer.Option(
+        help="a study file (TOML, see studies/): the whole grid in one committed file; options "
+             "given on the command line win over it")] = None,
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""
     os.environ["SOAR_COMMAND"] = shlex.join(["soar", *sys.argv[1:]])  # for provenance.json
+    opts = {k: (list(v) or None) if isinstance(v, (tuple, list)) else v  # as typer passes them
+            for k, v in ctx.params.items()}
+    if study is not None:
+        from soar_cli.studies import load_study
+
+        given = {n for n in opts if ctx.get_parameter_source(n).name == "COMMANDLINE"}
+        opts |= {k: v for k, v in load_study(study).items() if k not in given}
+    del opts["study"]
+    return _run(**opts)
+
+
+def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, set_,
+         backend, workers, threads, seeds_per_job, parallel, partition, time_min, cpus, gpus,
+         mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, force, optimism,
+         beta, n_actions, epsilon, gamma, iterations, trajectory) -> None:
+    """`soar run` once its options (and a study file's) are known."""
+    if algos is None:
+        raise UsageError("--algos is required (or --study FILE)")
     if envs is None:
         envs = ",".join(PAPER_MAIN_ENVS)
         err.print(f"--envs not given: the paper's main benchmark ({envs})", highlight=False)
@@ -226,16 +249,25 @@ def run(
                          parallel=parallel, sbatch=parse_sbatch(sbatch))
     algo_list = parse_list(algos, str, "algos")
     env_list = parse_list(envs, str, "envs")
-    for a in algo_list:
-        parse_algo(a)
+    soar_algos = [a for a in algo_list if parse_algo(a).soar]
+    for name, value in (("critics", critics), ("clip", clip)):
+        if value is not None and not soar_algos:
+            raise UsageError(f"--{name} sets the ensemble of +soar methods, and none of "
+                             f"{', '.join(algo_list)} is one (it would be ignored)")
     for e in env_list:
         env_info(e)
+    check_device(device)
     jobs = expand_grid(algo_list, env_list, parse_seeds(seeds), steps,
                        positive(parse_list(experts, int, "experts"), "experts"),
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
                        out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
                        parse_list(precision, str, "precision"), parse_set(set_))
+    short = sorted({(j.cfg.env, j.cfg.loop.update_after) for j in jobs
+                    if j.cfg.steps <= j.cfg.loop.update_after})
+    for env, warm in short:
+        err.print(f"[yellow]warning:[/yellow] {env}: --steps {steps} is within the {warm} "
+                  f"random-action warm-up, so no SAC update happens", highlight=False)
     if dry_run:
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
         changed = any(j.changed for j in jobs)
@@ -279,6 +311,21 @@ def run(
                         f"elsewhere: `soar status {out_dir}`)")
     if problems:
         raise SoarError("; ".join(problems))
+
+
+def check_device(device: str) -> None:
+    """`--device` names a device this machine has, before any job starts (exit 2)."""
+    import re
+
+    if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", device):
+        raise UsageError(f"--device must be auto, cpu, cuda or cuda:N, got '{device}'")
+    if device.startswith("cuda"):
+        import torch
+
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if not torch.cuda.is_available() or index >= torch.cuda.device_count():
+            raise UsageError(f"--device {device}: no such CUDA device on this machine "
+                             f"({torch.cuda.device_count()} visible)")
 
 
 def missing_experts(jobs: list, expert_dir: Path) -> list[str]:

@@ -170,3 +170,52 @@ def test_help_and_version_answer_without_importing_torch() -> None:
     v = subprocess.run([sys.executable, "-m", "soar_cli.app", "--version"], capture_output=True,
                        text=True, check=True)
     assert v.stdout.startswith("soar ")
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--algos", "ml-irl", "--critics", "2"], "none of ml-irl is one (it would be ignored)"),
+    (["--algos", "ml-irl", "--clip", "5"], "--clip sets the ensemble of +soar methods"),
+    (["--algos", "ml-irl", "--device", "gpu"], "--device must be auto, cpu, cuda or cuda:N"),
+    (["--algos", "ml-irl", "--device", "cuda:7"], "--device cuda:7: no such CUDA device"),
+])
+def test_options_a_run_would_ignore_or_cannot_use_are_refused(args, needle) -> None:
+    res = soar("run", *args, "--envs", "Hopper-v5", "--dry-run")
+    assert res.exit_code == 2 and needle in res.output, res.output
+
+
+def test_steps_inside_the_warm_up_warn() -> None:
+    res = soar("run", "--algos", "ml-irl", "--envs", "Hopper-v5", "--steps", "500", "--dry-run")
+    assert res.exit_code == 0 and "within the 1000 random-action warm-up" in res.output
+    res = soar("run", "--algos", "ml-irl", "--envs", "Hopper-v5", "--steps", "5000", "--dry-run")
+    assert "warm-up" not in res.output
+
+
+# ---------------------------------------------------------------------------- study files
+@pytest.mark.parametrize("study", sorted((ROOT / "studies").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_study_file_plans_its_grid(study, tmp_path) -> None:
+    res = soar("run", "--study", str(study), "--dry-run", "--out", str(tmp_path))
+    assert res.exit_code == 0, res.output
+    assert " jobs" in res.output
+
+
+def test_a_study_file_is_the_grid_and_the_command_line_wins(tmp_path) -> None:
+    from soar_cli.studies import load_study
+
+    opts = load_study(ROOT / "studies/reward-step-ablation.toml")
+    assert opts["set_"] == ["method.reward_lr=0.0001,0.001", "method.reward_steps=1,10"]
+    assert opts["algos"] == "ml-irl" and opts["steps"] == 50000
+    res = soar("run", "--study", str(ROOT / "studies/reward-step-ablation.toml"), "--seeds", "1",
+               "--dry-run", "--out", str(tmp_path))
+    assert res.exit_code == 0 and "4 jobs" in res.output, res.output  # 2 x 2 axes x 1 seed
+    ref = load_study(ROOT / "studies/reference-study.toml")
+    jobs = expand_grid(ref["algos"].split(","), ref["envs"].split(","), [0, 1, 2], ref["steps"],
+                       [16], None, None, ROOT / ref["out_dir"], expert_root=EXPERTS,
+                       critic_rewards=ref["critic_reward"].split(","))
+    shipped = {p.name for p in (ROOT / "docs/reference-study/runs").glob("H*")}
+    assert len(jobs) == 12 and shipped <= {j.run_dir.name for j in jobs}  # re-running skips them
+    bad = tmp_path / "bad.toml"
+    bad.write_text('algos = ["ml-irl"]\nenv = ["Hopper-v5"]\n')
+    res = soar("run", "--study", str(bad), "--dry-run")
+    assert res.exit_code == 2 and "unknown key 'env' (did you mean 'envs'?)" in res.output
+    bad.write_text("algos = [")
+    assert "not valid TOML" in soar("run", "--study", str(bad), "--dry-run").output
