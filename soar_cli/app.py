@@ -42,6 +42,9 @@ def one_line_errors(fn):
         except SoarError as e:
             err.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
             raise typer.Exit(e.exit_code) from None
+        except BrokenPipeError:  # `soar status --json | head`: the reader has what it wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise typer.Exit(0) from None
         except OSError as e:  # read-only folder, full disk, a file where a folder should be...
             where = f"{e.filename}: " if e.filename else ""
             err.print(f"[red]error:[/red] {where}{e.strerror or e}; nothing written before "
@@ -641,10 +644,12 @@ app.command("analyze", help="Same as `soar report`.")(report)
 @app.command()
 @one_line_errors
 def status(results: Annotated[Path, typer.Argument(help="results folder")] = Path("results"),
+           as_json: Annotated[bool, typer.Option(
+               "--json", help="one JSON object: counts and a record per run")] = False,
            ) -> None:
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
     from soar_cli.backends import slurm_jobs_alive
-    from soar_cli.sweep import print_outcome
+    from soar_cli.sweep import print_outcome, status_records
 
     if not results.is_dir():
         raise SoarError(f"no results folder at {results}")
@@ -652,9 +657,52 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
                    for p in results.glob(pattern)})
     if not dirs:
         raise SoarError(f"no runs in {results}")
-    c = print_outcome(out, dirs, f"{results}", alive=slurm_jobs_alive(dirs))
+    alive = slurm_jobs_alive(dirs)
+    if as_json:
+        records = status_records(dirs, alive)
+        c = {k: sum(r["counted_as"] == k for r in records)
+             for k in ("done", "running", "failed", "pending")}
+        print(json.dumps({"results": str(results), "counts": c, "runs": records}, indent=1))
+        if c["failed"]:
+            raise typer.Exit(1)
+        return
+    c = print_outcome(out, dirs, f"{results}", alive=alive)
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
+
+
+# --------------------------------------------------------------------------------- logs
+@app.command()
+@one_line_errors
+def logs(run_dir: Annotated[Path, typer.Argument(help="a run's folder")],
+         follow: Annotated[bool, typer.Option("--follow", "-f",
+                                              help="keep printing new lines until the run ends")
+                           ] = False,
+         lines: Annotated[int, typer.Option("-n", help="last lines to print first")] = 20) -> None:
+    """A run's log.txt (attempts, one line per iteration with steps/s and ETA, outcome)."""
+    import time
+
+    from soar_core.results import LOG, read_status
+
+    log = run_dir / LOG
+    if not log.exists():
+        raise SoarError(f"no {LOG} in {run_dir} (not a run folder, or not started yet)")
+    if lines < 0:
+        raise UsageError(f"-n must be >= 0, got {lines}")
+    with open(log) as f:
+        text = f.readlines()
+        sys.stdout.write("".join(text[-lines:] if lines else []))
+        sys.stdout.flush()
+        while follow:
+            line = f.readline()
+            if line:
+                sys.stdout.write(line)
+                sys.stdout.flush()
+                continue
+            if read_status(run_dir).get("state") in ("done", "failed"):
+                sys.stdout.write(f.read())
+                return
+            time.sleep(0.5)
 
 
 # --------------------------------------------------------------------------------- show

@@ -11,9 +11,11 @@ a sweep running elsewhere.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import shutil
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +42,7 @@ from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
 from soar_core.overrides import apply, check_keys, differences
-from soar_core.results import CONFIG, atomic_write_text, read_curve, read_status, write_status
+from soar_core.results import CONFIG, LOG, atomic_write_text, read_curve, read_status, write_status
 from soar_core.runs import check_expert, is_done, resolve
 
 BACKENDS = ("local", "slurm", "debug")
@@ -139,6 +141,17 @@ def _note(d: Path, state: str, st: dict) -> str:
     return ""
 
 
+def _speed(curve: Any, total: int | None) -> str:
+    """Policy-phase steps/s over the run so far, and the time left at that rate."""
+    step, wall = float(curve["step"].iloc[-1]), float(curve["wall_time_s"].iloc[-1])
+    if wall <= 0:
+        return ""
+    rate = step / wall
+    left = "" if not total else \
+        f", ETA {time.strftime('%H:%M:%S', time.gmtime(max(total - step, 0) / rate))}"
+    return f"{rate:.0f} steps/s{left}"
+
+
 def outcome_table(run_dirs: list[Path], title: str = "runs",
                   states: dict[Path, str] | None = None) -> Table:
     """One row per run: state, progress and latest return, read from its files."""
@@ -150,9 +163,12 @@ def outcome_table(run_dirs: list[Path], title: str = "runs",
         step = ret = ""
         if curve is not None and len(curve):
             step, ret = str(int(curve["step"].iloc[-1])), f"{curve['det_return'].iloc[-1]:.1f}"
+        note = _note(d, states[d], read_status(d))
         if total and states[d] != "done":
             step = f"{step or 0}/{total}"
-        rows.append((d.name, states[d], step, ret, _note(d, states[d], read_status(d))))
+        if states[d] == "running" and curve is not None and len(curve):
+            note = ", ".join(filter(None, [note, _speed(curve, total)]))
+        rows.append((d.name, states[d], step, ret, note))
     t = Table(title=title)
     # run ids and log paths are folded, never cut; the note column only where a run has one
     notes = any(r[4] for r in rows)
@@ -161,6 +177,23 @@ def outcome_table(run_dirs: list[Path], title: str = "runs",
     for r in rows:
         t.add_row(*(r if notes else r[:4]))
     return t
+
+
+def status_records(run_dirs: list[Path], alive: set[str] | None = None) -> list[dict[str, Any]]:
+    """`soar status --json`: what the outcome table shows, as data."""
+    states = states_of(run_dirs, alive)
+    out = []
+    for d in run_dirs:
+        curve, st = read_curve(d), read_status(d)
+        last = curve.iloc[-1] if curve is not None and len(curve) else None
+        state = states[d]
+        out.append({
+            "run": d.name, "path": str(d), "state": state,
+            "counted_as": state if state in COUNT_KEYS else "pending",
+            "step": None if last is None else int(last["step"]), "steps": _total_steps(d),
+            "det_return": None if last is None else float(last["det_return"]),
+            "error": st.get("error"), "log": str(d / "log.txt"), "note": _note(d, state, st)})
+    return out
 
 
 def print_outcome(console: Console, run_dirs: list[Path], title: str,
@@ -290,6 +323,52 @@ def run_sweep(jobs: list[Job], backend: str = "local", workers: int = 1, force: 
     return print_outcome(console, dirs, "outcome", alive=None)
 
 
+class _Follower:
+    """Without a terminal (CI, a SLURM log, `| tee`): a line per finished iteration of every run,
+    read from the runs' log.txt, so that a long sweep shows progress in any log."""
+
+    def __init__(self, dirs: list[Path], console: Console, every_s: float = 2.0):
+        self.dirs, self.console, self.every_s = dirs, console, every_s
+        self.offsets = {d: _size(d / LOG) for d in dirs}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self) -> _Follower:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.poll()
+
+    def _loop(self) -> None:
+        while not self.stop.wait(self.every_s):
+            self.poll()
+
+    def poll(self) -> None:
+        for d in self.dirs:
+            try:
+                with open(d / LOG, "rb") as f:
+                    f.seek(self.offsets[d])
+                    chunk = f.read()
+            except OSError:
+                continue
+            complete = chunk[: chunk.rfind(b"\n") + 1]  # whole lines only
+            self.offsets[d] += len(complete)
+            for line in complete.decode(errors="replace").splitlines():
+                if " iteration " in line:
+                    self.console.print(f"{d.name}: {line.split(' ', 2)[-1]}", highlight=False,
+                                       soft_wrap=True)
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
+
+
 def _execute(packs: list[list[Task]], backend: str, workers: int, expert_root: Path,
              console: Console, threads: int | None, slurm: SlurmOptions, time_min: int | None,
              folder: Path) -> None:
@@ -301,16 +380,19 @@ def _execute(packs: list[list[Task]], backend: str, workers: int, expert_root: P
         if not live:
             console.print(f"{state}: {task.run_dir.name}", highlight=False)
 
+    follow = contextlib.nullcontext() if live else _Follower(
+        [t.run_dir for p in packs for t in p], console)
     if live:
         live.start()
     try:
-        if backend == "debug":
-            run_debug(packs, expert_root, report)
-        elif backend == "local":
-            run_local(packs, expert_root, folder, report, workers, threads or 1, time_min)
-        else:
-            run_slurm(packs, expert_root, folder, report, slurm, threads or slurm.cpus,
-                      log=lambda m: console.print(m, highlight=False))
+        with follow:
+            if backend == "debug":
+                run_debug(packs, expert_root, report)
+            elif backend == "local":
+                run_local(packs, expert_root, folder, report, workers, threads or 1, time_min)
+            else:
+                run_slurm(packs, expert_root, folder, report, slurm, threads or slurm.cpus,
+                          log=lambda m: console.print(m, highlight=False))
     finally:
         if live:
             time.sleep(0.05)

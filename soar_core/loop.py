@@ -27,11 +27,13 @@ from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, load_expert
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
-from soar_core.results import atomic_torch_save, write_curve
+from soar_core.results import append_log, atomic_torch_save, write_curve
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.sac import SAC
 
 CHECKPOINT = "checkpoint.pt"
+LOSS_COLUMNS = ("critic_loss", "actor_loss", "q_mean", "q_std", "cost_loss", "reward_expert",
+                "reward_agent")  # diagnostics shown in log.txt's iteration lines
 
 
 class Diverged(SoarError):
@@ -96,6 +98,9 @@ class Trainer:
         self.last_checkpoint = time.monotonic()
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
+        # where this attempt started, for the steps/s and ETA of the log's iteration lines
+        self._rows_at_start = len(self.rows)
+        self._step_at_start = self.rows[-1]["step"] if self.rows else 0
 
     # ----------------------------------------------------------------------------- phases
     def policy_phase(self, n_steps: int, it: int | None = None) -> dict[str, float]:
@@ -188,6 +193,7 @@ class Trainer:
         self.rows.append(row)
         if self.run_dir is not None:
             write_curve(self.run_dir, self.rows)
+            append_log(self.run_dir, self.progress_line(row))
             due = ((it + 1) % cfg.loop.checkpoint_every == 0
                    or time.monotonic() - self.last_checkpoint >= 60 * cfg.loop.checkpoint_minutes
                    or self.stop_signal is not None)
@@ -197,6 +203,20 @@ class Trainer:
                 if self.stop_signal is not None:
                     raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
         return row
+
+    def progress_line(self, row: dict[str, Any]) -> str:
+        """log.txt's line for a finished iteration: where the run is, how fast, its losses."""
+        cfg, n = self.cfg, len(self.rows)
+        attempt_rows = n - self._rows_at_start
+        spent = self.wall() - self.wall_before
+        rate = (row["step"] - self._step_at_start) / spent if spent > 0 else float("nan")
+        left = (cfg.iterations - n) * spent / attempt_rows if attempt_rows else float("nan")
+        eta = time.strftime("%H:%M:%S", time.gmtime(left)) if math.isfinite(left) else "?"
+        if math.isfinite(left) and left >= 86400:
+            eta = f"{left / 86400:.1f} days"
+        losses = " ".join(f"{k} {row[k]:.4g}" for k in LOSS_COLUMNS if k in row)
+        return (f"iteration {n}/{cfg.iterations} step {row['step']}: det {row['det_return']:.1f} "
+                f"sto {row['sto_return']:.1f}, {rate:.0f} steps/s, ETA {eta}; {losses}")
 
     def make_row(self, it: int, det: Episodes, sto: Episodes, diag: dict[str, float],
                  wall: float) -> dict[str, Any]:

@@ -51,6 +51,12 @@ def write_status(run_dir: Path, state: str, **extra: Any) -> None:
     atomic_write_text(run_dir / STATUS, json.dumps({"state": state, "time": time.time(), **extra}))
 
 
+def append_log(run_dir: Path, message: str) -> None:
+    """One time-stamped line in the run's log.txt (attempts, iterations, outcome, tracebacks)."""
+    with open(run_dir / LOG, "a") as f:
+        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+
+
 def read_json_object(path: Path) -> dict[str, Any] | None:
     """A JSON object from path; None when it is missing, unreadable, or not an object."""
     try:

@@ -28,6 +28,7 @@ from soar_core.packed import NotPackable, PackedTrainer
 from soar_core.results import (
     CONFIG,
     LOG,
+    append_log,
     atomic_write_text,
     clean_temp_files,
     curve_complete,
@@ -140,10 +141,7 @@ def is_done(run_dir: Path, cfg: RunConfig | None = None) -> bool:
     return True
 
 
-def log_event(run_dir: Path, message: str) -> None:
-    """One time-stamped line in the run's log.txt (attempts, resumes, outcome, tracebacks)."""
-    with open(run_dir / LOG, "a") as f:
-        f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+log_event = append_log  # one writer of log.txt (results.append_log)
 
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)

@@ -219,3 +219,33 @@ def test_a_study_file_is_the_grid_and_the_command_line_wins(tmp_path) -> None:
     assert res.exit_code == 2 and "unknown key 'env' (did you mean 'envs'?)" in res.output
     bad.write_text("algos = [")
     assert "not valid TOML" in soar("run", "--study", str(bad), "--dry-run").output
+
+
+# ------------------------------------------------- following runs (issue 15, item 5)
+def test_each_iteration_is_a_log_line_and_a_piped_sweep_prints_them(tmp_path) -> None:
+    from soar_cli import sweep
+
+    job = tiny_job(tmp_path, iterations=2)
+    lines: list[str] = []
+
+    class Piped:  # what a CI log or `| tee` sees: no terminal
+        is_terminal = False
+
+        def print(self, text, **kw):
+            lines.append(str(text))
+
+    sweep._execute([[sweep._prepare(job)]], "debug", 1, EXPERTS, Piped(), None,
+                   sweep.SlurmOptions(), None, tmp_path / "_submitit")
+    log = (job.run_dir / "log.txt").read_text()
+    assert "iteration 1/2 step 200: det " in log and "iteration 2/2 step 400" in log
+    assert "steps/s, ETA" in log and "critic_loss" in log
+    followed = [ln for ln in lines if " iteration " in ln]
+    assert len(followed) == 2 and followed[0].startswith(job.run_dir.name)
+    res = soar("status", str(tmp_path), "--json")
+    (rec,) = json.loads(res.output)["runs"]
+    assert res.exit_code == 0 and rec["state"] == "done" and rec["step"] == 400
+    logs = soar("logs", str(job.run_dir), "-n", "1")
+    assert logs.exit_code == 0 and logs.output.strip().endswith(
+        f"final det return {rec['det_return']:.1f}")
+    assert soar("logs", str(job.run_dir), "--follow").exit_code == 0  # a done run: ends
+    assert soar("logs", str(tmp_path / "nope")).exit_code == 1
