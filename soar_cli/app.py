@@ -177,6 +177,9 @@ def run(
     device: Annotated[str, typer.Option(help="auto | cpu | cuda | cuda:N")] = "auto",
     dry_run: Annotated[bool, typer.Option(help="print the grid and exit")] = False,
     force: Annotated[bool, typer.Option(help="rerun finished runs")] = False,
+    keep_best: Annotated[bool, typer.Option(
+        help="also keep the agent of each run's best deterministic evaluation (agent_best.pt; "
+             "every finished run keeps its final agent.pt)")] = False,
     optimism: Annotated[str, typer.Option(help="tabular: mean-std | min")] = "mean-std",
     beta: Annotated[float, typer.Option(help="tabular: std weight of mean-std")] = 1e-3,
     n_actions: Annotated[int, typer.Option(help="tabular: actions of the hard MDP")] = 20,
@@ -205,7 +208,8 @@ def run(
 
 def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, set_,
          backend, workers, threads, seeds_per_job, parallel, partition, time_min, cpus, gpus,
-         mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, force, optimism,
+         mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, force, keep_best,
+         optimism,
          beta, n_actions, epsilon, gamma, iterations, trajectory) -> None:
     """`soar run` once its options (and a study file's) are known."""
     if algos is None:
@@ -266,12 +270,18 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
                        out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
                        parse_list(precision, str, "precision"), parse_set(set_))
+    for j in jobs:  # not part of the run id: which agents are kept changes nothing computed
+        j.cfg.loop.keep_best = keep_best
     short = sorted({(j.cfg.env, j.cfg.loop.update_after) for j in jobs
                     if j.cfg.steps <= j.cfg.loop.update_after})
-    for env, warm in short:
-        err.print(f"[yellow]warning:[/yellow] {env}: --steps {steps} is within the {warm} "
-                  f"random-action warm-up, so no SAC update happens", highlight=False)
+
+    def warm_up_warnings() -> None:  # with the plan, or after the outcome (never with an error)
+        for env, warm in short:
+            err.print(f"[yellow]warning:[/yellow] {env}: --steps {steps} is within the {warm} "
+                      f"random-action warm-up, so no SAC update happens", highlight=False)
+
     if dry_run:
+        warm_up_warnings()
         t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
         changed = any(j.changed for j in jobs)
         for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
@@ -305,6 +315,7 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
     except KeyboardInterrupt:
         raise SoarError("interrupted; unfinished runs keep their checkpoints and the same "
                         "command resumes them") from None
+    warm_up_warnings()
     unfinished = res["running"] + res["pending"]
     problems = []
     if res["failed"]:
@@ -402,6 +413,9 @@ def collect_experts(
         help="with --import: the demonstrator's (deterministic) return, if known")] = None,
     export_minari: Annotated[Path | None, typer.Option(
         help="also write each dataset as a Minari dataset under this folder")] = None,
+    from_run: Annotated[Path | None, typer.Option(
+        help="instead of training: demonstrations from a finished run's kept agent (any "
+             "`soar run`, e.g. --algos sac); its env is the run's")] = None,
 ) -> None:
     """Train plain SAC on the true reward and record demonstrations with their returns.
 
@@ -418,6 +432,40 @@ def collect_experts(
     if backend not in ("local", "debug"):
         raise UsageError(f"collect-experts supports --backend local or debug for now, "
                          f"got '{backend}'")
+    def num(x) -> str:
+        return "?" if x is None else f"{x:.1f}"
+
+    def finish(e: str, data) -> None:
+        m = data.meta
+        src = m.get("expert_return_source", "?")
+        out.print(f"{e}: {data.episodes} episodes ({data.steps:,} steps), expert "
+                  f"{num(m.get('expert_return'))} ({src}; stochastic "
+                  f"{num(m.get('expert_stochastic_return'))}), random "
+                  f"{num(m.get('random_return'))} -> {dataset_dir(e, out_dir)}", highlight=False,
+                  soft_wrap=True)
+        for w in meta_warnings(m):
+            err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
+        if export_minari is not None:
+            from soar_core.importers import export_minari as to_minari
+
+            out.print(f"{e}: Minari dataset -> {to_minari(data, e, export_minari, force)}",
+                      highlight=False)
+
+    if from_run is not None:
+        from soar_core.collect import collect_from_run
+
+        if envs or import_paths or steps is not None or from_checkpoint:
+            raise UsageError("--from-run takes the env from the run: no --envs, --import, "
+                             "--steps or --from-checkpoint with it")
+        at_most(episodes, "episodes")
+        if episodes is not None and episodes <= 0:
+            raise UsageError(f"--episodes must be positive, got {episodes}")
+        folder_option(out_dir, "out")
+        progress = RichProgress(err)
+        data = collect_from_run(from_run, episodes or 64, seed, out_dir, force,
+                                progress=progress)
+        finish(data.meta["env"], data)
+        return
     if envs is None and import_paths:
         raise UsageError("--import needs --env")
     if envs is None:  # the paper's experts that are not there yet
@@ -446,25 +494,6 @@ def collect_experts(
     env_list = parse_list(envs, str, "envs")
     for e in env_list:
         env_info(e)
-
-    def num(x) -> str:
-        return "?" if x is None else f"{x:.1f}"
-
-    def finish(e: str, data) -> None:
-        m = data.meta
-        src = m.get("expert_return_source", "?")
-        out.print(f"{e}: {data.episodes} episodes ({data.steps:,} steps), expert "
-                  f"{num(m.get('expert_return'))} ({src}; stochastic "
-                  f"{num(m.get('expert_stochastic_return'))}), random "
-                  f"{num(m.get('random_return'))} -> {dataset_dir(e, out_dir)}", highlight=False,
-                  soft_wrap=True)
-        for w in meta_warnings(m):
-            err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
-        if export_minari is not None:
-            from soar_core.importers import export_minari as to_minari
-
-            out.print(f"{e}: Minari dataset -> {to_minari(data, e, export_minari, force)}",
-                      highlight=False)
 
     if import_paths:
         from soar_core.importers import import_expert
@@ -669,6 +698,57 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
     c = print_outcome(out, dirs, f"{results}", alive=alive)
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
+
+
+# --------------------------------------------------------------------------------- eval
+@app.command("eval")
+@one_line_errors
+def eval_(
+    run_dirs: Annotated[list[Path], typer.Argument(help="finished run folders")],
+    episodes: Annotated[int, typer.Option(help="episodes per run")] = 10,
+    stochastic: Annotated[bool, typer.Option(help="sample actions (default: the mean)")] = False,
+    seed: Annotated[int, typer.Option(help="seeds the episodes' starts")] = 0,
+    best: Annotated[bool, typer.Option(help="the --keep-best agent instead of the final")] = False,
+    video: Annotated[Path | None, typer.Option(
+        help="also render one episode to this mp4 (one run; pip install 'soar[video]')")] = None,
+    expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
+) -> None:
+    """A kept agent's return on the true reward (and its learned reward's, where it has one)."""
+    if episodes <= 0:
+        raise UsageError(f"--episodes must be positive, got {episodes}")
+    at_most(episodes, "episodes")
+    if video is not None and len(run_dirs) != 1:
+        raise UsageError("--video renders one run: give one RUN_DIR")
+    if video is not None and video.suffix.lower() != ".mp4":
+        raise UsageError(f"--video writes an mp4: name it FILE.mp4, got {video}")
+    if video is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl" if not os.environ.get("DISPLAY") else "glfw")
+    from soar_core.agents import evaluate, load_agent, rebuild, record_video
+
+    for d in run_dirs:
+        state = load_agent(d, best)
+        agent = rebuild(state, expert_dir)
+        res = evaluate(agent, episodes, not stochastic, seed)
+        t = Table(title=f"{d.name} ({'best' if best else 'final'} agent, iteration "
+                        f"{state['iteration']}, step {state['step']})")
+        t.add_column("episode")
+        t.add_column("true return")
+        t.add_column("length")
+        learned = res.get("learned_returns")
+        if learned is not None:
+            t.add_column("learned return")
+        for i, (r, n) in enumerate(zip(res["returns"], res["lengths"], strict=True)):
+            t.add_row(str(i), f"{r:.1f}", str(n), *([f"{learned[i]:.2f}"] if learned else []))
+        out.print(t)
+        what = "deterministic" if not stochastic else "stochastic"
+        line = f"{agent.env} {agent.algo}: true return {res['mean']:.1f} +- {res['std']:.1f} " \
+               f"over {episodes} {what} episodes"
+        line += f"; learned return {res['learned_mean']:.2f}" if learned else \
+            (f" ({agent.reward_note})" if agent.reward_note else "")
+        out.print(line, highlight=False, soft_wrap=True)
+        if video is not None:
+            frames = record_video(agent, video, not stochastic, seed)
+            out.print(f"video: {video} ({frames} frames)", highlight=False)
 
 
 # --------------------------------------------------------------------------------- logs

@@ -267,3 +267,51 @@ class RichProgress(Progress):
         if self.bar is not None:
             self.bar.stop()
             self.bar = None
+
+
+def collect_from_run(run_dir: Path, episodes: int = 64, seed: int = 0, root: Path = DEFAULT_ROOT,
+                     force: bool = False, best: bool = False,
+                     progress: Progress | None = None) -> ExpertData:
+    """Demonstrations from any finished run's kept agent (`soar run --algos sac`, or an
+    imitation run): `episodes` mean-action episodes with their true returns, stochastic ones for
+    the stochastic score, and the random policy's return, in soar's expert format."""
+    from soar_core.agents import load_agent, rebuild
+
+    progress = progress or Progress()
+    state = load_agent(run_dir, best)
+    env_id = state["env"]
+    out = dataset_dir(env_id, root)
+    if (out / "demos.npz").exists() and not force:
+        raise SoarError(f"expert data for {env_id} already exists at {out}: pass --force to "
+                        f"replace it")
+    agent = rebuild(state, root)
+    info = env_info(env_id)
+    envs = [make_env(env_id) for _ in range(episodes)]
+    rng = np.random.default_rng(seed + 12345)
+    progress.env = env_id
+    progress.phase(f"rolling out {episodes} deterministic and {episodes} stochastic episodes of "
+                   f"{state['algo']} from {Path(run_dir).name}")
+    det = run_episodes(envs, lambda o: agent.policy(o, True),
+                       [int(s) for s in rng.integers(0, 2**31 - 1, episodes)], info.horizon)
+    sto = run_episodes(envs, lambda o: agent.policy(o, False),
+                       [int(s) for s in rng.integers(0, 2**31 - 1, episodes)], info.horizon)
+    progress.phase(f"measuring the uniform-random policy over {RANDOM_EPISODES} episodes")
+    rand_mean, rand_std = random_return(env_id, seed=seed)
+    meta = {
+        "env": env_id, "expert_return": float(det.returns.mean()),
+        "expert_return_std": float(det.returns.std()), "expert_return_source": "rollouts",
+        "expert_stochastic_return": float(sto.returns.mean()),
+        "expert_stochastic_return_std": float(sto.returns.std()),
+        "random_return": rand_mean, "random_return_std": rand_std,
+        "random_episodes": RANDOM_EPISODES,
+        "source": f"soar collect-experts --from-run: the kept {'best' if best else 'final'} agent "
+                  f"of a {state['algo']} run, mean-action rollouts",
+        "from_run": str(Path(run_dir).resolve()),
+        "train_steps": state["step"], "train_final_eval_return": state["det_return"],
+        "horizon": info.horizon, "seed": seed, "versions": versions(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    data = ExpertData(det.observations, det.actions, det.next_observations, det.rewards,
+                      det.terminated, det.episode_lengths, meta)
+    save_expert(data, env_id, root)
+    return data

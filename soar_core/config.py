@@ -20,7 +20,8 @@ from soar_core.sac import SACConfig
 # OPT-AIL's per-critic penalty, SQIL's mixed actor batch, BC's budget) and `critic_reward`.
 SCHEMA_VERSION = 2
 CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
-CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes")  # LoopConfig fields not in run ids
+# LoopConfig fields not in run ids: when state is saved changes nothing a run computes
+CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best")
 # Fields added after a schema version, with the value that reproduces what runs computed before
 # them: at that value a field is left out of the run id, so adding it renames no finished run.
 # A new field with a default that keeps today's behaviour goes here (tests/test_run_ids.py pins
@@ -40,6 +41,7 @@ class LoopConfig:
     horizon: int = 1000  # T
     checkpoint_every: int = 5  # iterations between checkpoints (at most)
     checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
+    keep_best: bool = False  # also keep the agent of the best deterministic evaluation
 
 
 @dataclass
@@ -80,7 +82,7 @@ class RunConfig:
         d = self.to_dict()
         d.pop("device")
         for k in CHECKPOINT_FIELDS:  # when state is saved does not change what a run computes
-            d["loop"].pop(k)
+            d["loop"].pop(k, None)
         for dotted, neutral in ID_NEUTRAL.items():
             *parents, leaf = dotted.split(".")
             owner = d

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from soar_core.agents import agent_state, save_agent
 from soar_core.buffer import ReplayBuffer
 from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
@@ -172,9 +173,14 @@ class Trainer:
             row = self.end_iteration(it, diag)
             if on_iteration is not None:
                 on_iteration(row)
-        if self.run_dir is not None:
-            (self.run_dir / CHECKPOINT).unlink(missing_ok=True)  # done: the curve is the result
+        self.finish()
         return pd.DataFrame(self.rows)
+
+    def finish(self) -> None:
+        """Done: the agent is kept (agent.pt), the checkpoint (buffer and all) removed."""
+        if self.run_dir is not None:
+            save_agent(self.run_dir, agent_state(self.cfg, self.sac, self.method, self.rows[-1]))
+            (self.run_dir / CHECKPOINT).unlink(missing_ok=True)
 
     def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
         """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
@@ -194,6 +200,9 @@ class Trainer:
         if self.run_dir is not None:
             write_curve(self.run_dir, self.rows)
             append_log(self.run_dir, self.progress_line(row))
+            if cfg.loop.keep_best and row["det_return"] > max(
+                    (r["det_return"] for r in self.rows[:-1]), default=-math.inf):
+                save_agent(self.run_dir, agent_state(cfg, self.sac, self.method, row), best=True)
             due = ((it + 1) % cfg.loop.checkpoint_every == 0
                    or time.monotonic() - self.last_checkpoint >= 60 * cfg.loop.checkpoint_minutes
                    or self.stop_signal is not None)

@@ -27,7 +27,7 @@ import torch
 from soar_core.buffer import Batch
 from soar_core.config import RunConfig
 from soar_core.experts import DEFAULT_ROOT
-from soar_core.loop import CHECKPOINT, Diverged, Interrupted, Trainer, episode_seeds
+from soar_core.loop import Diverged, Interrupted, Trainer, episode_seeds
 from soar_core.methods import parse_algo
 from soar_core.networks import (
     LOG_STD_MAX,
@@ -344,8 +344,8 @@ class PackedTrainer:
             if len(self.failed) == len(ts):
                 break
         for k, t in enumerate(ts):
-            if k not in self.failed and t.run_dir is not None:
-                (t.run_dir / CHECKPOINT).unlink(missing_ok=True)
+            if k not in self.failed:
+                t.finish()
         return [None if k in self.failed else pd.DataFrame(t.rows) for k, t in enumerate(ts)]
 
 

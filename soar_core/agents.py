@@ -1,0 +1,190 @@
+"""Kept agents: what a finished run leaves to evaluate, watch, or turn into demonstrations.
+
+Every finished run folder keeps `agent.pt` (and, with `--keep-best`, `agent_best.pt`, the agent
+at its best deterministic evaluation): a `torch.save`d dict of plain tensors and values, loadable
+with `weights_only=True`:
+
+    format      1
+    env, algo   the run's env id and algorithm name (e.g. "ml-irl+soar")
+    obs_dim, act_dim
+    config      the run's whole resolved configuration (RunConfig.to_dict())
+    iteration, step, det_return   where the agent was taken, and its evaluation there
+    actor       SAC's TanhGaussianActor state dict (None for BC, whose policy is in `method`)
+    method      the method's state dict: the learned reward or discriminator, CSIL's prior...
+
+A few hundred kB: no replay buffer, no critics (the checkpoint, removed at the end, has those).
+`rebuild` turns it back into a policy and, where the method learns one, its reward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from soar_core.config import RunConfig
+from soar_core.envs import action_bounds, env_info, make_env
+from soar_core.errors import SoarError
+from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.methods import parse_algo
+from soar_core.methods.base import Context, Method
+from soar_core.networks import TanhGaussianActor
+from soar_core.results import atomic_torch_save
+from soar_core.rollout import Episodes, run_episodes
+
+AGENT, BEST = "agent.pt", "agent_best.pt"
+FORMAT = 1
+
+
+def agent_state(cfg: RunConfig, sac: Any, method: Method, row: dict[str, Any]) -> dict[str, Any]:
+    info = env_info(cfg.env)
+    return {"format": FORMAT, "env": cfg.env, "algo": cfg.algo, "obs_dim": info.obs_dim,
+            "act_dim": info.act_dim, "config": cfg.to_dict(), "iteration": int(row["iteration"]),
+            "step": int(row["step"]), "det_return": float(row["det_return"]),
+            "actor": None if sac is None else sac.state_dict()["actor"],
+            "method": method.state_dict()}
+
+
+def save_agent(run_dir: Path, state: dict[str, Any], best: bool = False) -> Path:
+    path = run_dir / (BEST if best else AGENT)
+    atomic_torch_save(state, path)
+    return path
+
+
+def load_agent(run_dir: Path, best: bool = False) -> dict[str, Any]:
+    path = Path(run_dir) / (BEST if best else AGENT)
+    if not path.exists():
+        hint = " (the run was not started with --keep-best)" if best else \
+            " (runs keep their agent once they finish)"
+        raise SoarError(f"no {path.name} in {run_dir}{hint}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 (truncated file, not a torch file...)
+        raise SoarError(f"{path} is unreadable ({type(e).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise SoarError(f"{path} is not a soar agent (format {FORMAT})")
+    return state
+
+
+@dataclasses.dataclass
+class Agent:
+    """A rebuilt agent: its policy, and its learned reward when the method has one."""
+
+    env: str
+    algo: str
+    policy: Callable[[np.ndarray, bool], np.ndarray]  # (obs [n, d], deterministic) -> actions
+    reward: Callable[[Episodes], np.ndarray] | None  # per-episode learned return, or None
+    reward_note: str = ""  # why there is no learned return
+
+
+def rebuild(state: dict[str, Any], expert_root: Path = DEFAULT_ROOT) -> Agent:
+    """Policy (and learned reward) of a kept agent, on the CPU."""
+    cfg = RunConfig.from_dict(state["config"])
+    info, device = env_info(cfg.env), torch.device("cpu")
+    low, high = action_bounds(make_env(cfg.env))
+    algo = parse_algo(cfg.algo)
+    method, note = None, ""
+    if algo.method.imitation:
+        expert = None
+        if algo.method.needs_expert:
+            try:
+                expert = load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim
+                                     ).first(cfg.experts)
+            except SoarError as e:
+                if state["actor"] is None:  # BC acts through its method
+                    raise SoarError(f"{cfg.algo} needs its expert data to rebuild: {e}") from None
+                note = f"no learned return: {e}"
+        if expert is not None or not algo.method.needs_expert:
+            ctx = Context(cfg.env, info.obs_dim, info.act_dim, low, high, cfg.loop.horizon,
+                          device, np.random.default_rng(0), expert, cfg.critic_reward)
+            method = algo.method(ctx, algo.method.Config(**cfg.method))
+            method.load_state_dict(state["method"])
+    else:
+        note = "no learned return: trained on the true reward"
+    if state["actor"] is not None:
+        actor = TanhGaussianActor(info.obs_dim, info.act_dim, cfg.sac.hidden, low, high)
+        actor.load_state_dict(state["actor"])
+
+        def policy(obs: np.ndarray, deterministic: bool) -> np.ndarray:
+            return actor.act(torch.as_tensor(obs, dtype=torch.float32), deterministic).numpy()
+    else:
+        policy = method.act  # type: ignore[union-attr]
+    reward = None
+    if method is not None and algo.method.uses_sac:
+        try:
+            with torch.no_grad():
+                probe = torch.zeros(1, info.obs_dim)
+                method.reward(probe, torch.zeros(1, info.act_dim), probe)
+            reward = _episode_reward(method)
+        except RuntimeError as e:
+            note = f"no learned return: {str(e).splitlines()[0]}"
+    elif method is not None:
+        note = "no learned return: BC learns no reward"
+    return Agent(cfg.env, cfg.algo, policy, reward, note)
+
+
+def _episode_reward(method: Method) -> Callable[[Episodes], np.ndarray]:
+    def per_episode(ep: Episodes) -> np.ndarray:
+        with torch.no_grad():
+            r = method.reward(*(torch.as_tensor(x, dtype=torch.float32) for x in
+                                (ep.observations, ep.actions, ep.next_observations)))
+        r = r.reshape(-1).numpy().astype(np.float64)
+        ends = np.cumsum(ep.episode_lengths)
+        return np.add.reduceat(r, ends - ep.episode_lengths)
+    return per_episode
+
+
+def evaluate(agent: Agent, episodes: int, deterministic: bool, seed: int) -> dict[str, Any]:
+    """The agent's return on the true reward over `episodes` episodes (and its learned one)."""
+    info = env_info(agent.env)
+    envs = [make_env(agent.env) for _ in range(episodes)]
+    seeds = [int(s) for s in np.random.default_rng(seed).integers(0, 2**31 - 1, episodes)]
+    ep = run_episodes(envs, lambda o: agent.policy(o, deterministic), seeds, info.horizon)
+    out: dict[str, Any] = {"returns": ep.returns.tolist(), "lengths": ep.episode_lengths.tolist(),
+                           "mean": float(ep.returns.mean()), "std": float(ep.returns.std())}
+    if agent.reward is not None:
+        learned = agent.reward(ep)
+        out |= {"learned_returns": learned.tolist(), "learned_mean": float(learned.mean())}
+    return out
+
+
+def record_video(agent: Agent, path: Path, deterministic: bool = True, seed: int = 0,
+                 max_steps: int | None = None, size: tuple[int, int] = (480, 360)) -> int:
+    """One episode rendered offscreen (MuJoCo's EGL where no display is set) to an mp4;
+    returns the number of frames. Needs `pip install soar[video]` (imageio-ffmpeg)."""
+    os.environ.setdefault("MUJOCO_GL", "egl" if not os.environ.get("DISPLAY") else "glfw")
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        raise SoarError("--video needs imageio-ffmpeg: pip install 'soar[video]'") from None
+    import gymnasium as gym
+
+    info = env_info(agent.env)
+    env = gym.make(agent.env, render_mode="rgb_array", max_episode_steps=info.horizon,
+                   width=size[0], height=size[1])
+    obs, _ = env.reset(seed=seed)
+    frames = [env.render()]
+    for _ in range(max_steps or info.horizon):
+        act = np.clip(agent.policy(np.asarray(obs, np.float32)[None], deterministic)[0],
+                      env.action_space.low, env.action_space.high)
+        obs, _, term, trunc, _ = env.step(act)
+        frames.append(env.render())
+        if term or trunc:
+            break
+    env.close()
+    fps = int(env.metadata.get("render_fps", 30))
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{int(time.time())}.tmp.mp4")
+    writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=fps, quality=7,
+                                         macro_block_size=8, ffmpeg_log_level="error")
+    writer.send(None)
+    for f in frames:
+        writer.send(np.ascontiguousarray(f))
+    writer.close()
+    tmp.replace(path)
+    return len(frames)
