@@ -14,8 +14,7 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_cli.sweep import run_sweep
-from soar_core.agents import AGENT, BEST, agent_state, evaluate, load_agent, rebuild, \
-    record_video, save_agent
+from soar_core.agents import AGENT, BEST, agent_state, evaluate, load_agent, rebuild, record_video, save_agent
 from soar_core.experts import load_expert
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
