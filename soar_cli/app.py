@@ -125,6 +125,47 @@ def positive(values: list | None, name: str, strict: bool = True,
     return values
 
 
+# SLURM options, shared by `soar run` and `soar collect-experts --backend slurm`
+Parallel = Annotated[int | None, typer.Option(help="slurm: array tasks at once")]
+Partition = Annotated[str | None, typer.Option(help="slurm: partition")]
+TimeMin = Annotated[int | None, typer.Option(
+    help="time limit per run in minutes (slurm default 1440; local: none); a run that hits it "
+         "is requeued and resumes from its checkpoint")]
+Cpus = Annotated[int | None, typer.Option(help="slurm: CPUs per run (default 1)")]
+Gpus = Annotated[int | None, typer.Option(help="slurm: GPUs per run (default 0)")]
+MemGb = Annotated[float | None, typer.Option(help="slurm: memory per run in GB")]
+Account = Annotated[str | None, typer.Option(help="slurm: account")]
+Qos = Annotated[str | None, typer.Option(help="slurm: QOS")]
+Sbatch = Annotated[list[str] | None, typer.Option(
+    help="slurm: extra #SBATCH line KEY=VALUE (repeatable), e.g. constraint=v100")]
+
+
+def slurm_options(backend: str, parallel, partition, time_min, cpus, gpus, mem_gb, account, qos,
+                  sbatch) -> Any:
+    """Checked SLURM options (`SlurmOptions`); any of them without `--backend slurm` is an
+    error."""
+    from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, parse_sbatch
+
+    for name, value in (("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
+                        ("mem-gb", mem_gb)):
+        finite(value, name)
+        if value is not None and value <= 0:
+            raise UsageError(f"--{name} must be positive, got {value:g}")
+        at_most(value, name)
+    if gpus is not None and gpus < 0:
+        raise UsageError(f"--gpus must be >= 0, got {gpus}")
+    at_most(gpus, "gpus")
+    slurm_only = [f"--{n}" for n, v in (("parallel", parallel), ("partition", partition),
+                                        ("cpus", cpus), ("gpus", gpus), ("mem-gb", mem_gb),
+                                        ("account", account), ("qos", qos), ("sbatch", sbatch))
+                  if v is not None]
+    if slurm_only and backend != "slurm":
+        raise UsageError(f"{', '.join(slurm_only)}: only with --backend slurm")
+    return SlurmOptions(partition=partition, time_min=time_min or SLURM_TIME_MIN, cpus=cpus or 1,
+                        gpus=gpus or 0, mem_gb=mem_gb, account=account, qos=qos,
+                        parallel=parallel, sbatch=parse_sbatch(sbatch))
+
+
 # ---------------------------------------------------------------------------------- run
 @app.command()
 @one_line_errors
@@ -160,18 +201,15 @@ def run(
     seeds_per_job: Annotated[int, typer.Option(
         help="seed packing: train K seeds of one configuration in one job, every SAC network "
              "batched over seeds (one run folder per seed, as without it)")] = 1,
-    parallel: Annotated[int | None, typer.Option(help="slurm: array tasks at once")] = None,
-    partition: Annotated[str | None, typer.Option(help="slurm: partition")] = None,
-    time_min: Annotated[int | None, typer.Option(
-        help="time limit per run in minutes (slurm default 1440; local: none); a run that hits "
-             "it is requeued and resumes from its checkpoint")] = None,
-    cpus: Annotated[int | None, typer.Option(help="slurm: CPUs per run (default 1)")] = None,
-    gpus: Annotated[int | None, typer.Option(help="slurm: GPUs per run (default 0)")] = None,
-    mem_gb: Annotated[float | None, typer.Option(help="slurm: memory per run in GB")] = None,
-    account: Annotated[str | None, typer.Option(help="slurm: account")] = None,
-    qos: Annotated[str | None, typer.Option(help="slurm: QOS")] = None,
-    sbatch: Annotated[list[str] | None, typer.Option(
-        help="slurm: extra #SBATCH line KEY=VALUE (repeatable), e.g. constraint=v100")] = None,
+    parallel: Parallel = None,
+    partition: Partition = None,
+    time_min: TimeMin = None,
+    cpus: Cpus = None,
+    gpus: Gpus = None,
+    mem_gb: MemGb = None,
+    account: Account = None,
+    qos: Qos = None,
+    sbatch: Sbatch = None,
     out_dir: Annotated[Path, typer.Option("--out", help="results folder")] = Path("results"),
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda | cuda:N")] = "auto",
@@ -223,7 +261,7 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                              "options (soar run --help)")
         return _run_tabular(algos, envs, seeds, critics, out_dir, force, dry_run, optimism, beta,
                             n_actions, epsilon, gamma, iterations, trajectory)
-    from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, Task, parse_sbatch
+    from soar_cli.backends import Task
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
     from soar_core.envs import env_info
     from soar_core.methods import parse_algo
@@ -233,27 +271,16 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     folder_option(out_dir, "out")
     for name, value in (("steps", steps), ("workers", workers), ("threads", threads),
-                        ("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
-                        ("mem-gb", mem_gb), ("seeds-per-job", seeds_per_job)):
+                        ("seeds-per-job", seeds_per_job)):
         finite(value, name)
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be positive, got {value:g}")
         at_most(value, name)
-    if gpus is not None and gpus < 0:
-        raise UsageError(f"--gpus must be >= 0, got {gpus}")
-    at_most(gpus, "gpus")
-    slurm_only = [f"--{n}" for n, v in (("parallel", parallel), ("partition", partition),
-                                        ("cpus", cpus), ("gpus", gpus), ("mem-gb", mem_gb),
-                                        ("account", account), ("qos", qos), ("sbatch", sbatch))
-                  if v is not None]
-    if slurm_only and backend != "slurm":
-        raise UsageError(f"{', '.join(slurm_only)}: only with --backend slurm")
+    slurm = slurm_options(backend, parallel, partition, time_min, cpus, gpus, mem_gb, account,
+                          qos, sbatch)
     if workers is not None and backend == "slurm":
         raise UsageError("--workers is for --backend local; on SLURM --parallel caps the runs "
                          "at once")
-    slurm = SlurmOptions(partition=partition, time_min=time_min or SLURM_TIME_MIN, cpus=cpus or 1,
-                         gpus=gpus or 0, mem_gb=mem_gb, account=account, qos=qos,
-                         parallel=parallel, sbatch=parse_sbatch(sbatch))
     algo_list = parse_list(algos, str, "algos")
     env_list = parse_list(envs, str, "envs")
     soar_algos = [a for a in algo_list if parse_algo(a).soar]
@@ -400,7 +427,9 @@ def collect_experts(
     episodes: Annotated[int | None, typer.Option(
         help="mean-action demonstrations to save (default 64; with --import: all)")] = None,
     seed: Annotated[int, typer.Option(help="training seed (also seeds the random policy)")] = 0,
-    backend: Annotated[str, typer.Option(help="local | debug (both in this process)")] = "local",
+    backend: Annotated[str, typer.Option(
+        help="local | debug (in this process) | slurm (one job per env, checkpointed and "
+             "requeued like runs; `soar status OUT/_training` follows them)")] = "local",
     out_dir: Annotated[Path, typer.Option("--out", help="expert data folder")] = DEFAULT_ROOT,
     force: Annotated[bool, typer.Option(help="replace an existing dataset")] = False,
     from_checkpoint: Annotated[bool, typer.Option(
@@ -416,6 +445,15 @@ def collect_experts(
     from_run: Annotated[Path | None, typer.Option(
         help="instead of training: demonstrations from a finished run's kept agent (any "
              "`soar run`, e.g. --algos sac); its env is the run's")] = None,
+    parallel: Parallel = None,
+    partition: Partition = None,
+    time_min: TimeMin = None,
+    cpus: Cpus = None,
+    gpus: Gpus = None,
+    mem_gb: MemGb = None,
+    account: Account = None,
+    qos: Qos = None,
+    sbatch: Sbatch = None,
 ) -> None:
     """Train plain SAC on the true reward and record demonstrations with their returns.
 
@@ -429,9 +467,10 @@ def collect_experts(
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
-    if backend not in ("local", "debug"):
-        raise UsageError(f"collect-experts supports --backend local or debug for now, "
-                         f"got '{backend}'")
+    slurm = slurm_options(backend, parallel, partition, time_min, cpus, gpus, mem_gb, account,
+                          qos, sbatch)
+    if time_min is not None and backend != "slurm":
+        raise UsageError("--time-min: only with --backend slurm (local training has no limit)")
     def num(x) -> str:
         return "?" if x is None else f"{x:.1f}"
 
@@ -516,6 +555,13 @@ def collect_experts(
     if existing and not force and export_minari is None:
         raise SoarError(f"expert data for {', '.join(existing)} already exists in {out_dir}: "
                         f"pass --force to replace it")
+    if backend == "slurm":
+        if from_checkpoint:
+            raise UsageError("--from-checkpoint reads a local training; on SLURM a run that "
+                             "stops resumes from its checkpoint when resubmitted")
+        collect_on_slurm([e for e in env_list if e not in existing or force], steps,
+                         episodes or 64, seed, out_dir, force, slurm, finish)
+        return
     for e in env_list:
         if e in existing and not force:  # --export-minari of the data already there
             info = env_info(e)
@@ -529,6 +575,28 @@ def collect_experts(
         finally:
             progress.close()
         finish(e, data)
+
+
+def collect_on_slurm(envs: list[str], steps: int | None, episodes: int, seed: int,
+                     out_dir: Path, force: bool, slurm: Any, finish) -> None:
+    """Expert trainings as SLURM runs (one job per env, in OUT/_training/, resumable and
+    requeued like any run), then demonstrations from each finished run's kept agent."""
+    from soar_cli.sweep import Job, run_sweep
+    from soar_core.collect import collect_from_run, expert_config
+    from soar_core.runs import is_done
+
+    jobs = []
+    for e in envs:
+        cfg = expert_config(e, steps, seed)
+        jobs.append(Job(cfg, out_dir / "_training" / cfg.dirname()))
+    res = run_sweep(jobs, "slurm", expert_root=out_dir, console=err, slurm=slurm)
+    for job in jobs:
+        if is_done(job.run_dir, job.cfg):
+            finish(job.cfg.env, collect_from_run(job.run_dir, episodes, seed, out_dir, force))
+    if res["failed"] or res["running"] or res["pending"]:
+        raise SoarError(f"{res['failed']} expert training(s) failed and "
+                        f"{res['running'] + res['pending']} did not finish: `soar status "
+                        f"{out_dir / '_training'}`; the same command resumes them")
 
 
 # --------------------------------------------------------------------------------- list

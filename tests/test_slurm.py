@@ -100,3 +100,21 @@ def test_preempted_job_is_requeued_and_resumes_from_its_checkpoint(tmp_path, slu
     assert f"resumed from checkpoint at iteration {st['resumed_from']}/{n}" in log, log
     (err,) = (tmp_path / SUBMITIT_DIR).glob(f"{job_id}_0_log.err")
     assert "this job is preempted" in err.read_text()
+
+
+def test_expert_training_on_slurm_ends_in_demonstrations(tmp_path, slurm_partition):
+    out = tmp_path / "experts"
+    args = ["collect-experts", "--envs", "Pendulum-v1", "--backend", "slurm", "--partition",
+            slurm_partition, "--time-min", "10", "--steps", "400", "--episodes", "2",
+            "--out", str(out)]
+    res = soar(*args)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "submitted SLURM job" in res.stderr and "Pendulum-v1: 2 episodes" in res.stdout
+    (run,) = (out / "_training").glob("Pendulum-v1__sac__s0__*")
+    assert read_status(run)["state"] == "done" and (run / "agent.pt").exists()
+    meta = (out / "Pendulum-v1" / "meta.json").read_text()
+    assert "from-run" in meta and str(run) in meta
+    status = soar("status", str(out / "_training"))
+    assert status.returncode == 0 and "done 1 / running 0" in status.stdout
+    again = soar(*args)  # the dataset exists: nothing is trained again
+    assert again.returncode == 1 and "already exists" in again.stderr
