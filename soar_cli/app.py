@@ -218,6 +218,9 @@ def run(
     keep_best: Annotated[bool, typer.Option(
         help="also keep the agent of each run's best deterministic evaluation (agent_best.pt; "
              "every finished run keeps its final agent.pt)")] = False,
+    tensorboard: Annotated[bool, typer.Option(
+        help="also write each run's rows as TensorBoard scalars (RUN/tensorboard/; pip install "
+             "'soar[tensorboard]')")] = False,
     optimism: Annotated[str, typer.Option(help="tabular: mean-std | min")] = "mean-std",
     beta: Annotated[float, typer.Option(help="tabular: std weight of mean-std")] = 1e-3,
     n_actions: Annotated[int, typer.Option(help="tabular: actions of the hard MDP")] = 20,
@@ -247,7 +250,7 @@ def run(
 def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, set_,
          backend, workers, threads, seeds_per_job, parallel, partition, time_min, cpus, gpus,
          mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, force, keep_best,
-         optimism,
+         tensorboard, optimism,
          beta, n_actions, epsilon, gamma, iterations, trajectory) -> None:
     """`soar run` once its options (and a study file's) are known."""
     if algos is None:
@@ -297,8 +300,14 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
                        out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
                        parse_list(precision, str, "precision"), parse_set(set_))
-    for j in jobs:  # not part of the run id: which agents are kept changes nothing computed
-        j.cfg.loop.keep_best = keep_best
+    if tensorboard:
+        try:
+            import tensorboard as _  # noqa: F401
+        except ImportError:
+            raise UsageError("--tensorboard needs TensorBoard: pip install 'soar[tensorboard]'"
+                             ) from None
+    for j in jobs:  # not part of the run id: what is kept or logged changes nothing computed
+        j.cfg.loop.keep_best, j.cfg.loop.tensorboard = keep_best, tensorboard
     short = sorted({(j.cfg.env, j.cfg.loop.update_after) for j in jobs
                     if j.cfg.steps <= j.cfg.loop.update_after})
 

@@ -18,7 +18,7 @@ from soar_core.errors import UsageError, did_you_mean
 LISTS = ("algos", "envs", "seeds", "experts", "critics", "clip", "critic-reward", "precision")
 SCALARS = ("steps", "backend", "workers", "threads", "seeds-per-job", "parallel", "partition",
            "time-min", "cpus", "gpus", "mem-gb", "account", "qos", "device", "force",
-           "keep-best")
+           "keep-best", "tensorboard")
 PATHS = {"out": "out_dir", "expert-dir": "expert_dir"}
 KEYS = (*LISTS, *SCALARS, *PATHS, "set", "sbatch", "description")
 

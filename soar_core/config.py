@@ -21,7 +21,7 @@ from soar_core.sac import SACConfig
 SCHEMA_VERSION = 2
 CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
 # LoopConfig fields not in run ids: when state is saved changes nothing a run computes
-CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best")
+CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "tensorboard")
 # Fields added after a schema version, with the value that reproduces what runs computed before
 # them: at that value a field is left out of the run id, so adding it renames no finished run.
 # A new field with a default that keeps today's behaviour goes here (tests/test_run_ids.py pins
@@ -42,6 +42,7 @@ class LoopConfig:
     checkpoint_every: int = 5  # iterations between checkpoints (at most)
     checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
     keep_best: bool = False  # also keep the agent of the best deterministic evaluation
+    tensorboard: bool = False  # also write each row as TensorBoard scalars (run_dir/tensorboard)
 
 
 @dataclass

@@ -97,6 +97,7 @@ class Trainer:
         self.partial: dict[str, Any] | None = None  # progress inside an iteration, from a resume
         self._t0 = time.perf_counter()
         self.last_checkpoint = time.monotonic()
+        self._tb: Any = None  # TensorBoard writer, made on the first row (--tensorboard)
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
         # where this attempt started, for the steps/s and ETA of the log's iteration lines
@@ -181,6 +182,8 @@ class Trainer:
         if self.run_dir is not None:
             save_agent(self.run_dir, agent_state(self.cfg, self.sac, self.method, self.rows[-1]))
             (self.run_dir / CHECKPOINT).unlink(missing_ok=True)
+        if self._tb is not None:
+            self._tb.close()
 
     def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
         """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
@@ -200,6 +203,8 @@ class Trainer:
         if self.run_dir is not None:
             write_curve(self.run_dir, self.rows)
             append_log(self.run_dir, self.progress_line(row))
+            if cfg.loop.tensorboard:
+                self.scalars(row)
             if cfg.loop.keep_best and row["det_return"] > max(
                     (r["det_return"] for r in self.rows[:-1]), default=-math.inf):
                 save_agent(self.run_dir, agent_state(cfg, self.sac, self.method, row), best=True)
@@ -212,6 +217,19 @@ class Trainer:
                 if self.stop_signal is not None:
                     raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
         return row
+
+    def scalars(self, row: dict[str, Any]) -> None:
+        """The row as TensorBoard scalars at its policy-phase step (the curve stays the source
+        of truth; rows redone after a resume are written again at the same steps)."""
+        if self._tb is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.run_dir / "tensorboard"))
+        for k, v in row.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in (
+                    "iteration", "step", "seed", "critics", "experts", "clip"):
+                self._tb.add_scalar(k, v, row["step"])
+        self._tb.flush()
 
     def progress_line(self, row: dict[str, Any]) -> str:
         """log.txt's line for a finished iteration: where the run is, how fast, its losses."""

@@ -116,3 +116,20 @@ def test_a_short_video_has_its_frames_and_they_move(tmp_path) -> None:
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.5  # it moves
     assert not list(tmp_path.glob(".*tmp*"))  # written atomically
     assert (tmp_path / BEST).exists() is False
+
+
+def test_tensorboard_gets_each_row_as_scalars(tmp_path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    job = tiny_job(tmp_path, "ml-irl", iterations=2, tensorboard=True)
+    assert run_sweep([job], backend="debug", expert_root=EXPERTS)["done"] == 1
+    acc = EventAccumulator(str(job.run_dir / "tensorboard"))
+    acc.Reload()
+    det = acc.Scalars("det_return")
+    curve = read_curve(job.run_dir)
+    assert [e.step for e in det] == curve["step"].tolist()
+    assert [e.value for e in det] == pytest.approx(curve["det_return"].tolist())
+    assert "critic_loss" in acc.Tags()["scalars"]
+    plain = tiny_job(tmp_path, "ml-irl", iterations=2)  # logging is not part of the run id
+    assert plain.run_dir == job.run_dir
