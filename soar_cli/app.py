@@ -125,6 +125,15 @@ def positive(values: list | None, name: str, strict: bool = True,
     return values
 
 
+def positive_options(*named: tuple[str, float | None]) -> None:
+    """Numeric options that must be positive (when given) and below their typo bound."""
+    for name, value in named:
+        finite(value, name)
+        if value is not None and value <= 0:
+            raise UsageError(f"--{name} must be positive, got {value:g}")
+        at_most(value, name)
+
+
 # SLURM options, shared by `soar run` and `soar collect-experts --backend slurm`
 Parallel = Annotated[int | None, typer.Option(help="slurm: array tasks at once")]
 Partition = Annotated[str | None, typer.Option(help="slurm: partition")]
@@ -146,12 +155,8 @@ def slurm_options(backend: str, parallel, partition, time_min, cpus, gpus, mem_g
     error."""
     from soar_cli.backends import SLURM_TIME_MIN, SlurmOptions, parse_sbatch
 
-    for name, value in (("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
-                        ("mem-gb", mem_gb)):
-        finite(value, name)
-        if value is not None and value <= 0:
-            raise UsageError(f"--{name} must be positive, got {value:g}")
-        at_most(value, name)
+    positive_options(("parallel", parallel), ("time-min", time_min), ("cpus", cpus),
+                     ("mem-gb", mem_gb))
     if gpus is not None and gpus < 0:
         raise UsageError(f"--gpus must be >= 0, got {gpus}")
     at_most(gpus, "gpus")
@@ -273,12 +278,8 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
     folder_option(out_dir, "out")
-    for name, value in (("steps", steps), ("workers", workers), ("threads", threads),
-                        ("seeds-per-job", seeds_per_job)):
-        finite(value, name)
-        if value is not None and value <= 0:
-            raise UsageError(f"--{name} must be positive, got {value:g}")
-        at_most(value, name)
+    positive_options(("steps", steps), ("workers", workers), ("threads", threads),
+                     ("seeds-per-job", seeds_per_job))
     slurm = slurm_options(backend, parallel, partition, time_min, cpus, gpus, mem_gb, account,
                           qos, sbatch)
     if workers is not None and backend == "slurm":
