@@ -11,6 +11,11 @@ demos.npz (numpy, compressed), all arrays flat over time with episodes back to b
                                             checks and importers)
   terminated         [N]          bool      s_{t+1} is terminal (false at a time-limit end)
   episode_lengths    [E]          int64     sum == N
+Compact form (what soar writes when the pairs chain, as rollouts always do): no
+next_observations, but
+  final_observations [E, obs_dim] float32   each episode's last s_{t+1}
+from which the loader rebuilds next_observations (observations shifted by one inside each
+episode); a file that stores next_observations is read as it is.
 meta.json: env, episodes, obs_dim, act_dim, expert_return / expert_return_std (deterministic,
 mean-action rollouts; null when unknown), expert_return_source (how that number was obtained:
 `rollouts`, `argument`, `file`, `rewards`, `replay` or `unknown`), expert_stochastic_return /
@@ -127,9 +132,41 @@ def _json_default(x: Any) -> Any:
     return str(x)
 
 
+def compact(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The compact form of a dataset's arrays when its next observations chain (each is the
+    next step's observation inside its episode), else the arrays as they are."""
+    obs, nxt, lengths = arrays["observations"], arrays["next_observations"], \
+        arrays["episode_lengths"]
+    ends = np.cumsum(lengths) - 1
+    inside = np.ones(len(obs), bool)
+    inside[ends] = False
+    if not np.array_equal(nxt[inside], obs[1:][inside[:-1]]):
+        return arrays
+    out = {k: v for k, v in arrays.items() if k != "next_observations"}
+    out["final_observations"] = nxt[ends]
+    return out
+
+
+def expand(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """next_observations of a compact dataset, rebuilt (inverse of `compact`)."""
+    if "next_observations" in arrays or "final_observations" not in arrays:
+        return arrays
+    obs, final = arrays["observations"], arrays["final_observations"]
+    lengths = np.asarray(arrays["episode_lengths"])
+    if len(final) != len(lengths) or lengths.sum() != len(obs) or (lengths < 1).any():
+        raise SoarError("final_observations does not match episode_lengths")
+    nxt = np.empty_like(obs)
+    nxt[:-1] = obs[1:]
+    nxt[np.cumsum(lengths) - 1] = final
+    out = {k: v for k, v in arrays.items() if k != "final_observations"}
+    out["next_observations"] = nxt
+    return out
+
+
 def save_expert(data: ExpertData, env_id: str, root: Path = DEFAULT_ROOT) -> Path:
+    """Write demos.npz (compressed, float32, compact when the pairs chain) and meta.json."""
     d = dataset_dir(env_id, root)
-    arrays = {k: np.asarray(getattr(data, k), DTYPES[k]) for k in ARRAYS}
+    arrays = compact({k: np.asarray(getattr(data, k), DTYPES[k]) for k in ARRAYS})
     atomic_write_bytes(d / "demos.npz", lambda f: np.savez_compressed(f, **arrays))
     meta = dict(data.meta, env=env_id, episodes=data.episodes,
                 obs_dim=int(data.observations.shape[1]), act_dim=int(data.actions.shape[1]))
@@ -164,10 +201,11 @@ def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = No
     meta = read_meta(env_id, root) or {}
     try:
         with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in ARRAYS if k not in z.files]
+            stored = expand({k: z[k] for k in z.files})
+            missing = [k for k in ARRAYS if k not in stored]
             if missing:
                 raise SoarError(f"expert file {path} is malformed: missing {', '.join(missing)}")
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: stored[k] for k in ARRAYS}
     except SoarError:
         raise
     except Exception as e:  # zip/pickle/format errors all mean the same thing to the user

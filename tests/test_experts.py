@@ -378,3 +378,24 @@ def test_collect_from_checkpoint_stops_early_and_says_so(tmp_path, fast_random):
     assert data.episodes == 2
     # the unfinished training is left as it was, so it can still be resumed
     assert (tmp_path / PENDULUM / "training" / "checkpoint.pt").is_file()
+
+
+def test_new_datasets_are_compact_and_load_back_the_same(tmp_path) -> None:
+    """Rollouts chain (s_{t+1} is the next step's s_t), so soar stores each episode's last
+    next observation instead of all of them; the loader rebuilds them exactly."""
+    from soar_core.experts import ExpertData, load_expert, save_expert
+
+    ep = rollout(PENDULUM, 3, 40, seed=5)
+    data = ExpertData(ep.observations, ep.actions, ep.next_observations, ep.rewards,
+                      ep.terminated, ep.episode_lengths, {"expert_return": -100.0})
+    save_expert(data, PENDULUM, tmp_path)
+    with np.load(tmp_path / PENDULUM / "demos.npz") as z:
+        assert "next_observations" not in z.files and z["final_observations"].shape == (3, 3)
+    back = load_expert(PENDULUM, tmp_path, 3, 1)
+    for k in ("observations", "actions", "next_observations", "rewards", "terminated"):
+        assert np.array_equal(getattr(back, k), getattr(data, k)), k
+    broken = ExpertData(ep.observations, ep.actions, ep.next_observations + 1e-3, ep.rewards,
+                        ep.terminated, ep.episode_lengths, {})
+    save_expert(broken, PENDULUM, tmp_path / "b")  # pairs that do not chain are kept whole
+    with np.load(tmp_path / "b" / PENDULUM / "demos.npz") as z:
+        assert "next_observations" in z.files
