@@ -224,8 +224,27 @@ class _Display:
     def __rich__(self):
         states = states_of(self.dirs)  # the sweep knows its SLURM jobs: no squeue per refresh
         running = [d for d in self.dirs if states[d] == "running"]
-        return Group(f"[bold]runs[/bold]: {summary_line(self.dirs, states)}",
-                     outcome_table(running, "running", states))
+        head = summary_line(self.dirs, states) + sweep_speed(self.dirs, states)
+        return Group(f"[bold]runs[/bold]: {head}", outcome_table(running, "running", states))
+
+
+def sweep_speed(dirs: list[Path], states: dict[Path, str]) -> str:
+    """", N steps/s in all, ETA ...": the running runs' rates summed, and the steps the sweep
+    still has to do at that rate (as many runs at once as now)."""
+    rate, left = 0.0, 0
+    for d in dirs:
+        total = _total_steps(d) or 0
+        curve = read_curve(d) if states[d] != "done" else None
+        step = int(curve["step"].iloc[-1]) if curve is not None and len(curve) else 0
+        if states[d] != "done":
+            left += max(total - step, 0)
+        if states[d] == "running" and curve is not None and len(curve):
+            wall = float(curve["wall_time_s"].iloc[-1])
+            rate += step / wall if wall > 0 else 0.0
+    if rate <= 0:
+        return ""
+    eta = time.strftime("%H:%M:%S", time.gmtime(left / rate))
+    return f"; {rate:.0f} steps/s in all, sweep ETA {eta}"
 
 
 # ------------------------------------------------------------------------------- the sweep

@@ -249,3 +249,23 @@ def test_each_iteration_is_a_log_line_and_a_piped_sweep_prints_them(tmp_path) ->
         f"final det return {rec['det_return']:.1f}")
     assert soar("logs", str(job.run_dir), "--follow").exit_code == 0  # a done run: ends
     assert soar("logs", str(tmp_path / "nope")).exit_code == 1
+
+
+def test_the_live_display_sums_the_running_runs_speed_into_a_sweep_eta(tmp_path) -> None:
+    import pandas as pd
+
+    from soar_cli.sweep import sweep_speed
+
+    dirs = []
+    for name, step, wall in (("a", 1000, 10.0), ("b", 500, 10.0), ("c", 0, 0.0)):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.json").write_text(json.dumps({"steps": 3000}))
+        if step:
+            pd.DataFrame({"step": [step], "wall_time_s": [wall], "det_return": [1.0]}).to_parquet(
+                d / "curve.parquet")
+        dirs.append(d)
+    text = sweep_speed(dirs, {dirs[0]: "running", dirs[1]: "running", dirs[2]: "pending"})
+    # 100 + 50 steps/s; 2000 + 2500 + 3000 steps left -> 50 s
+    assert text == "; 150 steps/s in all, sweep ETA 00:00:50"
+    assert sweep_speed(dirs, dict.fromkeys(dirs, "pending")) == ""
