@@ -20,7 +20,7 @@ import torch
 from soar_core import provenance
 from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig, env_preset
 from soar_core.envs import env_info
-from soar_core.errors import SoarError, UsageError
+from soar_core.errors import SoarError, UsageError, did_you_mean
 from soar_core.experts import DEFAULT_ROOT, dataset_dir, fingerprint, load_expert
 from soar_core.loop import Interrupted, Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
@@ -66,7 +66,9 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
     info = env_info(env)
     preset = env_preset(env)
     loop = LoopConfig(**{"horizon": info.horizon, **preset.get("loop", {})})
+    check_preset(env, preset)
     method_fields = {f.name for f in dataclasses.fields(a.method.Config)}
+    # an env's method block is shared by all methods: each takes the keys it has
     method_cfg = {k: v for k, v in preset.get("method", {}).items() if k in method_fields}
     method_cfg = dataclasses.asdict(a.method.Config(**method_cfg))
     sac = SACConfig(**{**preset.get("sac", {}), **a.method.sac_overrides}, precision=precision)
@@ -85,6 +87,24 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
                      expert_data=fingerprint(env, expert_root) if a.method.needs_expert else "",
                      critic_reward=critic_reward,
                      sac=sac, loop=loop, method=method_cfg, device=device)
+
+
+def check_preset(env: str, preset: dict[str, dict[str, Any]]) -> None:
+    """Every key of an env preset names a field: of LoopConfig / SACConfig, or of at least one
+    method's Config. A misspelt key is an error naming the nearest valid one, never dropped."""
+    from soar_core.methods import METHODS
+
+    valid = {"loop": {f.name for f in dataclasses.fields(LoopConfig)},
+             "sac": {f.name for f in dataclasses.fields(SACConfig)},
+             "method": {f.name for m in METHODS.values() for f in dataclasses.fields(m.Config)}}
+    for section, values in preset.items():
+        if section not in valid:
+            raise SoarError(f"preset of {env}: unknown section '{section}'"
+                            f"{did_you_mean(section, list(valid))}")
+        for key in values:
+            if key not in valid[section]:
+                raise SoarError(f"preset of {env}: unknown key {section}.{key}"
+                                f"{did_you_mean(key, sorted(valid[section]))}")
 
 
 def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> bool:

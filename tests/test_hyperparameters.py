@@ -269,3 +269,17 @@ def test_the_live_display_sums_the_running_runs_speed_into_a_sweep_eta(tmp_path)
     # 100 + 50 steps/s; 2000 + 2500 + 3000 steps left -> 50 s
     assert text == "; 150 steps/s in all, sweep ETA 00:00:50"
     assert sweep_speed(dirs, dict.fromkeys(dirs, "pending")) == ""
+
+
+def test_a_misspelt_preset_key_is_an_error_not_dropped(monkeypatch) -> None:
+    from soar_core import config
+    from soar_core.errors import SoarError
+
+    for env in config.ENV_PRESETS:  # the shipped presets are all valid
+        resolve("ml-irl", env, 0, 1000, expert_root=EXPERTS) if env != "tabular-hard" else None
+    monkeypatch.setitem(config.ENV_PRESETS, "Hopper-v5", {"method": {"reward_lrr": 1e-3}})
+    with pytest.raises(SoarError, match=r"unknown key method.reward_lrr \(did you mean 'reward_lr'"):
+        resolve("ml-irl", "Hopper-v5", 0, 1000, expert_root=EXPERTS)
+    monkeypatch.setitem(config.ENV_PRESETS, "Hopper-v5", {"lop": {"horizon": 10}})
+    with pytest.raises(SoarError, match="unknown section 'lop'"):
+        resolve("ml-irl", "Hopper-v5", 0, 1000, expert_root=EXPERTS)
