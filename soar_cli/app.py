@@ -326,7 +326,8 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
             t.add_column(col)
         for j in jobs:
             c = j.cfg
-            diff = [" ".join(f"{k}={_show(v)}" for k, v in j.changed.items())] if changed else []
+            diff = [" ".join(f"{k}={_show(v)}" for k, v in j.changed.items())
+                    or "(the preset's values)"] if changed else []
             t.add_row(c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
                       f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
                       c.dirname())
