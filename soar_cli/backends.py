@@ -63,6 +63,7 @@ from soar_core.runs import (
     log_event,
     proc_start,
     process_alive,
+    remember_stop,
 )
 
 LOCK, JOB = ".lock", "job.json"
@@ -225,8 +226,8 @@ class RunJob(submitit.helpers.Checkpointable):
             code = 1
             try:
                 os.close(r)
-                for s in STOP_SIGNALS:
-                    signal.signal(s, signal.SIG_DFL)
+                for s in STOP_SIGNALS:  # remembered outside training, deferred inside it
+                    signal.signal(s, remember_stop)
                 states = self._execute(cfgs, dirs, expert_root)
                 os.write(w, json.dumps(states).encode())
                 code = 0

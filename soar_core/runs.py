@@ -165,6 +165,14 @@ log_event = append_log  # one writer of log.txt (results.append_log)
 
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
+STOPS_OUTSIDE_TRAINING: list[int] = []  # stop signals a supervised child got when not training
+
+
+def remember_stop(signum: int, frame: Any) -> None:
+    """A supervised run's child, outside training: a stop signal is remembered, not fatal. One
+    that comes before training starts stops the run at its first safe point; one that comes
+    after (SLURM sends SIGTERM, then USR2) changes nothing, as the state is already safe."""
+    STOPS_OUTSIDE_TRAINING.append(signum)
 
 
 @contextlib.contextmanager
@@ -181,6 +189,8 @@ def deferred_stop_signals(trainer: Trainer | PackedTrainer) -> Iterator[dict[int
         trainer.stop_signal = signum
 
     previous = {s: signal.signal(s, ask_to_stop) for s in STOP_SIGNALS}
+    if STOPS_OUTSIDE_TRAINING:  # asked to stop while the trainer was being built
+        trainer.stop_signal = STOPS_OUTSIDE_TRAINING.pop()
     try:
         yield previous
     finally:
