@@ -132,6 +132,26 @@ def _signal_on_step(monkeypatch, signum: int, at_call: int) -> None:
     monkeypatch.setattr(gymnasium.wrappers.TimeLimit, "step", stepping)
 
 
+def test_4_a_second_stop_signal_after_the_checkpoint_does_not_kill_the_run(tmp_path,
+                                                                          monkeypatch):
+    """SLURM preempts with SIGTERM and then USR2: the second one may land after the run has
+    checkpointed and left training, while it records its outcome; it must change nothing."""
+    from soar_core import provenance
+
+    job = tiny_job(tmp_path / "out", iterations=3, checkpoint_every=100)
+    _signal_on_step(monkeypatch, signal.SIGTERM, 150)
+    finish = provenance.finish
+
+    def finish_then_usr2(run_dir, state):  # outside training, after the handlers are restored
+        finish(run_dir, state)
+        os.kill(os.getpid(), signal.SIGUSR2)
+
+    monkeypatch.setattr(provenance, "finish", finish_then_usr2)
+    state = RunJob(threads=1, supervise=True)(job.cfg.to_dict(), str(job.run_dir), str(EXPERTS))
+    assert state == "interrupted", log_of(job.run_dir)
+    assert read_status(job.run_dir)["state"] == "pending" and (job.run_dir / CHECKPOINT).exists()
+
+
 def test_4_sigterm_checkpoints_inside_an_iteration_and_the_run_resumes(tmp_path, monkeypatch):
     job = tiny_job(tmp_path / "out", iterations=3, checkpoint_every=100)  # no periodic ones
     d = job.run_dir
