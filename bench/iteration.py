@@ -2,7 +2,9 @@
 
 An iteration as the loop runs it (algorithms.md section 1): 5000 policy-phase env steps with one
 SAC update each, 10 stochastic rollouts, ML-IRL's cost update, then 20 deterministic and 20
-stochastic evaluation episodes. The buffer is first filled with 1000 random-action steps
+stochastic evaluation episodes. An update is counted as `bench/critic_update.py` counts it:
+drawing its L + 1 minibatches and relabelling the critics' ones included (the line also gives
+the share without them). The buffer is first filled with 1000 random-action steps
 (untimed), so every timed step updates. Times every phase, and the SAC updates inside the policy
 phase, for L = 1 (ml-irl) and L = 4 (ml-irl+soar) in one run; the last line is interface.md's.
 
@@ -25,16 +27,24 @@ def one_iteration(algo: str, steps: int, precision: str, device: str) -> dict[st
     cfg.sac.precision = precision
     trainer = Trainer(cfg)
     trainer.policy_phase(cfg.loop.start_steps)  # fill the buffer with random actions (untimed)
-    spent = {"updates": 0.0}
-    update = trainer.sac.update
+    spent = {"updates": 0.0, "sample_relabel": 0.0}
 
-    def timed(batch, actor_obs):
-        t = time.perf_counter()
-        out = update(batch, actor_obs)
-        spent["updates"] += time.perf_counter() - t
-        return out
+    def timed(obj, name: str, key: str) -> None:
+        inner = getattr(obj, name)
 
-    trainer.sac.update = timed
+        def wrapper(*args):
+            t = time.perf_counter()
+            out = inner(*args)
+            spent[key] += time.perf_counter() - t
+            return out
+
+        setattr(obj, name, wrapper)
+
+    timed(trainer.sac, "update", "updates")
+    # an update as bench/critic_update.py times it: its L + 1 minibatches drawn and relabelled
+    timed(trainer.buffer, "sample_index", "sample_relabel")
+    timed(trainer.method, "critic_batch", "sample_relabel")
+    timed(trainer.method, "actor_obs", "sample_relabel")
     t0 = time.perf_counter()
     trainer.policy_phase(steps)
     t1 = time.perf_counter()
@@ -44,7 +54,8 @@ def one_iteration(algo: str, steps: int, precision: str, device: str) -> dict[st
     t3 = time.perf_counter()
     trainer.evaluate()
     t4 = time.perf_counter()
-    return {"total": t4 - t0, "updates": spent["updates"], "policy_phase": t1 - t0,
+    return {"total": t4 - t0, "updates": spent["updates"], "sample_relabel": spent["sample_relabel"],
+            "policy_phase": t1 - t0,
             "rollouts": t2 - t1, "cost_update": t3 - t2, "evaluation": t4 - t3}
 
 
@@ -56,12 +67,16 @@ def main() -> None:
     share = {}
     for L, algo in ((1, "ml-irl"), (4, "ml-irl+soar")):
         t = one_iteration(algo, args.steps, args.precision, args.device)
-        other = t["total"] - t["updates"]
+        updates = t["updates"] + t["sample_relabel"]
+        other = t["total"] - updates
         share[L] = 100 * other / t["total"]
-        print(f"L={L}: iteration {t['total']:.1f}s = SAC updates {t['updates']:.1f}s + "
-              f"the rest {other:.1f}s (policy-phase steps without their updates "
-              f"{t['policy_phase'] - t['updates']:.1f}s, rollouts {t['rollouts']:.1f}s, "
-              f"cost update {t['cost_update']:.2f}s, evaluation {t['evaluation']:.1f}s)")
+        print(f"L={L}: iteration {t['total']:.1f}s = SAC updates {updates:.1f}s (SAC.update "
+              f"{t['updates']:.1f}s + drawing and relabelling their minibatches "
+              f"{t['sample_relabel']:.1f}s, as bench/critic_update.py counts an update) + the "
+              f"rest {other:.1f}s (policy-phase env steps, actions and buffer writes "
+              f"{t['policy_phase'] - updates:.1f}s, rollouts {t['rollouts']:.1f}s, cost update "
+              f"{t['cost_update']:.2f}s, evaluation {t['evaluation']:.1f}s); without counting "
+              f"the minibatches: {100 * (t['total'] - t['updates']) / t['total']:.1f}%")
     print(f"iteration overhead L1={share[1]:.1f}% L4={share[4]:.1f}%")
 
 
