@@ -42,6 +42,7 @@ PALETTE = (
     "#0072B2", "#E69F00", "#009E73", "#D55E00", "#56B4E9", "#CC79A7", "#F0E442", "#000000",
 )  # fmt: skip
 SOAR_STYLES = ("--", "-.", ":", (0, (5, 1, 1, 1)))
+PLAIN_STYLES = ("-", (0, (1, 1)), (0, (3, 1, 1, 1, 1, 1)))  # variants of a base method
 RC = {
     "font.size": 8,
     "axes.titlesize": 9,
@@ -101,9 +102,11 @@ def _darker(color: str, factor: float = 0.65) -> tuple[float, float, float]:
 
 
 def _styles(data: _Data) -> dict[str, dict[str, Any]]:
-    """Colour per BASE method; X solid, X+soar the same hue darker and dashed."""
+    """Colour per BASE method; X solid, X+soar the same hue darker and dashed; further variants
+    of one of them (another critic reward, another L...) get the next line style."""
     out = {}
     soar_seen: dict[str, int] = {}
+    plain_seen: dict[str, int] = {}
     for m in data.methods:
         base = data.info[m]["base"]
         color = PALETTE[data.bases.index(base) % len(PALETTE)]
@@ -115,8 +118,11 @@ def _styles(data: _Data) -> dict[str, dict[str, Any]]:
                 "linestyle": SOAR_STYLES[k % len(SOAR_STYLES)],
                 "marker": "s",
             }
-        else:
-            out[m] = {"color": color, "linestyle": "-", "marker": "o"}
+        else:  # variants of one base method (e.g. env- and learned-reward critics) differ too
+            k = plain_seen.get(base, 0)
+            plain_seen[base] = k + 1
+            out[m] = {"color": color, "linestyle": PLAIN_STYLES[k % len(PLAIN_STYLES)],
+                      "marker": "o"}
     return out
 
 
@@ -175,7 +181,8 @@ def _fig_learning_curves(data: _Data, out: Path,
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
             rc = (refcurves or {}).get((env, m))
-            if rc is not None and len(rc):
+            if rc is not None and len(rc):  # over our steps (and a little more), not beyond
+                rc = rc[rc["step"] <= 1.15 * float(data.df.loc[data.df["env"] == env, "step"].max())]
                 (rline,) = ax.plot(rc["step"], rc["mean"], color="0.45", lw=0.8, ls=st["linestyle"])
                 sd = rc["std"].fillna(0.0)
                 ax.fill_between(rc["step"], rc["mean"] - sd, rc["mean"] + sd, color="0.5",

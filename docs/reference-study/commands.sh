@@ -8,6 +8,7 @@ for s in 0, 1, 2,; do  # seed by seed, so that every configuration has a seed ea
   soar run --algos ml-irl,ml-irl+soar --envs Hopper-v5 --seeds "$s" --steps 100000 \
     --critic-reward env,learned --out "$OUT" --backend local --workers 1
 done
-# the reward-step ablation for the learned-reward runs (2 seeds, 50k steps) is a script until
-# `soar run --set` exists: docs/reference-study/ablation.py
+# the reward-step ablation for the learned-reward runs (2 seeds, 50k steps); the shipped
+# ablation-runs/ were made by docs/reference-study/ablation.py at commit 11d3299
+soar run --study studies/reward-step-ablation.toml
 soar report "$OUT" --reference paper --out docs/reference-study/report
