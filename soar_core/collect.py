@@ -17,7 +17,9 @@ out, never silently mixed with the old training.
 from __future__ import annotations
 
 import json
+import os
 import platform
+import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -32,7 +34,7 @@ from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.loop import CHECKPOINT, Trainer
-from soar_core.results import atomic_torch_save, atomic_write_text
+from soar_core.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
@@ -155,7 +157,16 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None) -
             progress.training(cfg.env, cfg.iterations, cfg.iterations, cfg.steps)
             return trainer
     progress.training(cfg.env, cfg.iterations, len(trainer.rows), cfg.steps)
-    trainer.run(progress.iteration)
+    # a status like a run's, so `soar status OUT/ENV` shows the training as running
+    info = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
+    write_status(work, "running", **info)
+    try:
+        trainer.run(progress.iteration)
+    except BaseException as e:
+        write_status(work, "pending" if isinstance(e, KeyboardInterrupt) else "failed",
+                     error=f"{type(e).__name__}: {e}"[:300], **info)
+        raise
+    write_status(work, "done", rows=len(trainer.rows), finished=time.time(), **info)
     atomic_torch_save({"run_id": cfg.run_id(), "sac": trainer.sac.state_dict(),
                        "rows": trainer.rows}, final)
     torch.save(trainer.sac.actor.state_dict(), work / "actor.pt")

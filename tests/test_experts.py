@@ -353,11 +353,14 @@ def test_collect_resumes_from_checkpoint(tmp_path, fast_random):
     with pytest.raises(KeyboardInterrupt):
         collect.collect_expert(PENDULUM, 600, 1, root=tmp_path, progress=Stop(1), loop=loop)
     assert (tmp_path / PENDULUM / "training" / "checkpoint.pt").is_file()
+    status = soar("status", str(tmp_path / PENDULUM))  # `soar status` sees expert trainings
+    assert "training" in status.output and "pending" in status.output, status.output
     p = Stop()
     data = collect.collect_expert(PENDULUM, 600, 1, root=tmp_path, progress=p, loop=loop)
     assert p.starts == [(1, 2)]  # resumed after the first of two iterations
     assert data.meta["train_steps"] == 600
     assert not (tmp_path / PENDULUM / "training" / "checkpoint.pt").exists()
+    assert "done 1 / running 0" in soar("status", str(tmp_path / PENDULUM)).output
     assert collect.expert_steps(HOPPER) == 1_000_000
     assert collect.expert_steps("Walker2d-v5") == 3_000_000
 
