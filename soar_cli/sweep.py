@@ -116,7 +116,8 @@ def summary_line(run_dirs: list[Path], states: dict[Path, str]) -> str:
 
 def _total_steps(d: Path) -> int | None:
     try:
-        return int(json.loads((d / CONFIG).read_text())["steps"])
+        saved = json.loads((d / CONFIG).read_text())
+        return int(saved.get("config", saved)["steps"])  # a run's config, or a training's sidecar
     except (OSError, ValueError, KeyError, TypeError):
         return None
 

@@ -122,6 +122,8 @@ def _budget(run_dir: Path, cfg: RunConfig | None) -> tuple[int | None, str | Non
     if cfg is not None:
         return cfg.steps, cfg.run_id()
     saved = read_json_object(run_dir / CONFIG)
+    if saved and isinstance(saved.get("config"), dict):  # an expert training's sidecar
+        saved = saved["config"]
     steps = saved.get("steps") if saved else None
     return (steps if isinstance(steps, int) else None), None
 
