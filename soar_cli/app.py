@@ -236,7 +236,7 @@ def run(
         help="tabular: critic trajectory length, geometric (stop w.p. 1-gamma, the public "
              "notebook's) | fixed (1/(1-gamma) steps)")] = "geometric",
     study: Annotated[Path | None, typer.Option(
-        help="a study file (TOML, see studies/): the whole grid in one committed file; options "
+        help="a study file (YAML or TOML, see studies/): the whole grid in one committed file; options "
              "given on the command line win over it")] = None,
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""

@@ -191,7 +191,7 @@ def test_steps_inside_the_warm_up_warn() -> None:
 
 
 # ---------------------------------------------------------------------------- study files
-@pytest.mark.parametrize("study", sorted((ROOT / "studies").glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("study", sorted((ROOT / "studies").glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_shipped_study_file_plans_its_grid(study, tmp_path) -> None:
     res = soar("run", "--study", str(study), "--dry-run", "--out", str(tmp_path))
     assert res.exit_code == 0, res.output
@@ -201,24 +201,30 @@ def test_every_shipped_study_file_plans_its_grid(study, tmp_path) -> None:
 def test_a_study_file_is_the_grid_and_the_command_line_wins(tmp_path) -> None:
     from soar_cli.studies import load_study
 
-    opts = load_study(ROOT / "studies/reward-step-ablation.toml")
+    opts = load_study(ROOT / "studies/reward-step-ablation.yaml")
     assert opts["set_"] == ["method.reward_lr=0.0001,0.001", "method.reward_steps=1,10"]
     assert opts["algos"] == "ml-irl" and opts["steps"] == 50000
-    res = soar("run", "--study", str(ROOT / "studies/reward-step-ablation.toml"), "--seeds", "1",
+    res = soar("run", "--study", str(ROOT / "studies/reward-step-ablation.yaml"), "--seeds", "1",
                "--dry-run", "--out", str(tmp_path))
     assert res.exit_code == 0 and "4 jobs" in res.output, res.output  # 2 x 2 axes x 1 seed
-    ref = load_study(ROOT / "studies/reference-study.toml")
+    ref = load_study(ROOT / "studies/reference-study.yaml")
     jobs = expand_grid(ref["algos"].split(","), ref["envs"].split(","), [0, 1, 2], ref["steps"],
                        [16], None, None, ROOT / ref["out_dir"], expert_root=EXPERTS,
                        critic_rewards=ref["critic_reward"].split(","))
     shipped = {p.name for p in (ROOT / "docs/reference-study/runs").glob("H*")}
     assert len(jobs) == 12 and shipped <= {j.run_dir.name for j in jobs}  # re-running skips them
-    bad = tmp_path / "bad.toml"
-    bad.write_text('algos = ["ml-irl"]\nenv = ["Hopper-v5"]\n')
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("algos: [ml-irl]\nenv: [Hopper-v5]\n")
     res = soar("run", "--study", str(bad), "--dry-run")
     assert res.exit_code == 2 and "unknown key 'env' (did you mean 'envs'?)" in res.output
-    bad.write_text("algos = [")
-    assert "not valid TOML" in soar("run", "--study", str(bad), "--dry-run").output
+    bad.write_text("algos: [ml-irl")
+    assert "not valid YAML" in soar("run", "--study", str(bad), "--dry-run").output
+    toml = tmp_path / "ok.toml"  # TOML works too
+    toml.write_text('algos = ["ml-irl"]\nenvs = ["Hopper-v5"]\nseeds = 2\n')
+    res = soar("run", "--study", str(toml), "--dry-run", "--out", str(tmp_path))
+    assert res.exit_code == 0 and "2 jobs" in res.output, res.output
+    toml.write_text("algos = [")
+    assert "not valid TOML" in soar("run", "--study", str(toml), "--dry-run").output
 
 
 # ------------------------------------------------- following runs (issue 15, item 5)

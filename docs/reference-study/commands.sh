@@ -10,5 +10,5 @@ for s in 0, 1, 2,; do  # seed by seed, so that every configuration has a seed ea
 done
 # the reward-step ablation for the learned-reward runs (2 seeds, 50k steps); the shipped
 # ablation-runs/ were made by docs/reference-study/ablation.py at commit 11d3299
-soar run --study studies/reward-step-ablation.toml
+soar run --study studies/reward-step-ablation.yaml
 soar report "$OUT" --reference paper --out docs/reference-study/report
