@@ -116,16 +116,10 @@ def rebuild(state: dict[str, Any], expert_root: Path = DEFAULT_ROOT) -> Agent:
     else:
         policy = method.act  # type: ignore[union-attr]
     reward = None
-    if method is not None and algo.method.uses_sac:
-        try:
-            with torch.no_grad():
-                probe = torch.zeros(1, info.obs_dim)
-                method.reward(probe, torch.zeros(1, info.act_dim), probe)
-            reward = _episode_reward(method)
-        except RuntimeError as e:
-            note = f"no learned return: {str(e).splitlines()[0]}"
+    if method is not None and algo.method.learns_reward:
+        reward = _episode_reward(method)
     elif method is not None:
-        note = "no learned return: BC learns no reward"
+        note = f"no learned return: {algo.method.name} learns no reward"
     return Agent(cfg.env, cfg.algo, policy, reward, note)
 
 

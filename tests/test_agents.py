@@ -133,3 +133,15 @@ def test_tensorboard_gets_each_row_as_scalars(tmp_path) -> None:
     assert "critic_loss" in acc.Tags()["scalars"]
     plain = tiny_job(tmp_path, "ml-irl", iterations=2)  # logging is not part of the run id
     assert plain.run_dir == job.run_dir
+
+
+@pytest.mark.parametrize("algo, learned", [("gail", True), ("sqil", False), ("bc", False)])
+def test_every_method_rebuilds_and_reports_a_learned_return_only_if_it_learns_one(
+        algo, learned, tmp_path) -> None:
+    job = tiny_job(tmp_path, algo, iterations=1)
+    assert run_sweep([job], backend="debug", expert_root=EXPERTS)["done"] == 1
+    agent = rebuild(load_agent(job.run_dir), EXPERTS)
+    res = evaluate(agent, 2, True, seed=0)
+    assert len(res["returns"]) == 2 and np.isfinite(res["mean"])
+    assert ("learned_returns" in res) is learned
+    assert learned or f"{algo} learns no reward" in agent.reward_note

@@ -50,6 +50,7 @@ class Method:
     uses_sac: ClassVar[bool] = True
     imitation: ClassVar[bool] = True  # imitation methods never let critics see the env reward
     needs_rollouts: ClassVar[bool] = True  # the cost update reads fresh agent trajectories
+    learns_reward: ClassVar[bool] = False  # its reward is learned (soar eval reports its return)
     # whether `--critic-reward env` (the public code's critics, on the env reward) applies
     env_critics_apply: ClassVar[bool] = False
     env_critics_refusal: ClassVar[str] = "its public code does not train critics on the env reward"
@@ -119,6 +120,7 @@ class RewardNetMethod(Method):
 
     Config = RewardConfig
     env_critics_apply = True
+    learns_reward = True
 
     def __init__(self, ctx: Context, cfg: RewardConfig):
         super().__init__(ctx, cfg)

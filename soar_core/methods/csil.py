@@ -61,6 +61,7 @@ class CSIL(Method):
     state_only = False
     needs_rollouts = False
     env_critics_apply = True
+    learns_reward = True  # the frozen log-ratio of the BC policy and the prior
     Config = CSILConfig
     clip_presets = {"Hopper-v5": 5, "Walker2d-v5": 0.5, "Ant-v5": 10, "Humanoid-v5": 0.1,
                     "HalfCheetah-v5": 5}

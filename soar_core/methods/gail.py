@@ -55,6 +55,7 @@ class GAIL(Method):
     env_critics_refusal = ("the public GAIL baseline (PPO from `imitation`) trains on the "
                            "discriminator's reward")
     Config = GAILConfig
+    learns_reward = True  # -log(1 - D(s, a)) of the discriminator
     default_clip = 10.0
 
     def __init__(self, ctx: Context, cfg: GAILConfig):
