@@ -143,10 +143,10 @@ def test_expert_data_is_found_from_any_folder(tmp_path, monkeypatch) -> None:
     assert paths.default_expert_root() == tmp_path
     monkeypatch.delenv(paths.EXPERT_DIR_VAR)
     out = subprocess.run([sys.executable, "-m", "soar_cli.app", "run", "--algos", "rkl",
-                          "--envs", "Hopper-v5,Walker2d-v5", "--dry-run"], cwd=tmp_path,
+                          "--envs", "Hopper-v5,Humanoid-v5", "--dry-run"], cwd=tmp_path,
                          capture_output=True, text=True, env={**os.environ, "COLUMNS": "200"})
     assert out.returncode == 0, out.stderr
-    assert "missing: no expert data for Walker2d-v5" in out.stderr
+    assert "missing: no expert data for Humanoid-v5" in out.stderr
     assert "Hopper-v5" not in out.stderr.split("missing:", 1)[1]  # the shipped one is found
 
 
@@ -157,8 +157,10 @@ def test_the_design_cards_run_command_works_as_written(tmp_path) -> None:
     assert "80 jobs" in res.output and "the paper's main benchmark" in res.output
     res = soar("run", "--algos", "rkl", "--seeds", "1", "--out", str(tmp_path / "r"),
                "--backend", "debug")
-    assert res.exit_code == 1
-    assert "soar collect-experts --envs Walker2d-v5,Ant-v5,Humanoid-v5" in res.output
+    missing = [e for e in ("Walker2d-v5", "Ant-v5", "Humanoid-v5")
+               if not (EXPERTS / e / "demos.npz").exists()]
+    assert missing and res.exit_code == 1
+    assert f"soar collect-experts --envs {','.join(missing)}" in res.output
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").glob("*/curve.parquet"))
 
 
