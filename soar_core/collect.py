@@ -192,6 +192,7 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
     if episodes <= 0:
         raise SoarError(f"episodes must be positive, got {episodes}")
     cfg = expert_config(env_id, steps, seed, loop)
+    progress.env = env_id  # named in its lines even when no training is reported first
     if from_checkpoint:
         _check_training_dir(out / TRAIN_DIR, cfg)
         trainer = Trainer(cfg, out / TRAIN_DIR)
