@@ -67,7 +67,7 @@ class LoopSAC:
         act, logp = self.actor.sample(actor_obs)
         x = torch.cat([actor_obs, act], -1)
         q_min = torch.stack([torch.min(*(q(x).squeeze(-1) for q in pair)) for pair in self.critics])
-        a_loss = (cfg.alpha * logp - optimistic_value(q_min, cfg.kappa, cfg.clip)).mean()
+        a_loss = (cfg.alpha * logp - optimistic_value(q_min, cfg.kappa, cfg.sigma)).mean()
         self.actor_opt.zero_grad()
         a_loss.backward()
         self.actor_opt.step()
@@ -118,11 +118,11 @@ def main() -> None:
     def batched(L: int, precision: str = "fp32") -> SAC:
         torch.manual_seed(0)
         return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT),
-                   SACConfig(critics=L, clip=5.0, precision=precision), dev)
+                   SACConfig(critics=L, sigma=5.0, precision=precision), dev)
 
     l1 = rate(batched(1), args.seconds, dev)
     l4 = rate(batched(4), args.seconds, dev)
-    loop4 = rate(LoopSAC(SACConfig(critics=4, clip=5.0)).to(dev), args.seconds, dev)
+    loop4 = rate(LoopSAC(SACConfig(critics=4, sigma=5.0)).to(dev), args.seconds, dev)
     print(f"torch {torch.__version__}, {args.device}, 1 thread, batch {B}, hidden 256-256, "
           f"{args.seconds:g}s each")
     print(f"batched L=1      {l1:8.1f} updates/s")

@@ -185,7 +185,9 @@ def run(
     steps: Annotated[int | None, typer.Option(help="policy-phase env steps per run")] = None,
     experts: Annotated[str, typer.Option(help="expert demonstrations (list = grid axis)")] = "16",
     critics: Annotated[str | None, typer.Option(help="L for +soar (list = grid axis)")] = None,
-    clip: Annotated[str | None, typer.Option(help="sigma for +soar (list = grid axis)")] = None,
+    clip: Annotated[str | None, typer.Option(
+        "--clip", "--sigma",
+        help="sigma, the clip of the ensemble std, for +soar (list = grid axis)")] = None,
     critic_reward: Annotated[str, typer.Option(
         help="what the critics train on: learned (r_theta, the method) | env (the stored env "
              "reward, as the paper's public code does); list = grid axis. SQIL, GAIL and BC: "
@@ -329,7 +331,7 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
             diff = [" ".join(f"{k}={_show(v)}" for k, v in j.changed.items())
                     or "(the preset's values)"] if changed else []
             t.add_row(c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
-                      f"{c.sac.clip:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
+                      f"{c.sac.sigma:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
                       c.dirname())
         out.print(t)
         out.print(f"{len(jobs)} jobs")
@@ -646,19 +648,22 @@ def list_(
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
-    from soar_core.config import env_preset
     from soar_core.envs import ENVIRONMENTS, TABULAR_ENVS
+    from soar_core.hyperparams import env_hyperparams
     from soar_core.methods import METHODS, algorithm_names
     from soar_core.reference import reference_info
 
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
-                "soar": m.soar_applies, "clip_presets": m.clip_presets,
-                "default_clip": m.default_clip, "sac_overrides": m.sac_overrides,
+                "soar": m.soar_applies, "per_env": m.per_env,
+                "sigma_presets": {e: v["sigma"] for e, v in m.per_env.items() if "sigma" in v},
+                "default_sigma": m.default_sigma, "sac_overrides": m.sac_overrides,
                 "critic_rewards": ["learned", "env"] if m.env_critics_apply else ["learned"],
                 "critic_reward_note": "" if m.env_critics_apply else m.env_critics_refusal,
                 "defaults": dataclasses.asdict(m.Config())} for n, m in METHODS.items()]
     envs = [{"id": i.env_id, "obs_dim": i.obs_dim, "act_dim": i.act_dim, "horizon": i.horizon,
-             "default_steps": i.default_steps, "cheap": i.cheap, "preset": env_preset(i.env_id)}
+             "default_steps": env_hyperparams(i.env_id).steps,
+             "expert_steps": env_hyperparams(i.env_id).expert_steps, "cheap": i.cheap,
+             "hyperparams": dataclasses.asdict(env_hyperparams(i.env_id))}
             for i in ENVIRONMENTS.values()]
     experts = expert_entries(expert_dir)
     if as_json:
@@ -673,9 +678,12 @@ def list_(
         t.add_column(col)
     for m in methods:
         kind = {True: "state-only", False: "state-action", None: "-"}[m["state_only"]]
-        presets = ", ".join(f"{k.split('-')[0]} {v:g}" for k, v in m["clip_presets"].items())
+        presets = ", ".join(f"{k.split('-')[0]} {v:g}" for k, v in m["sigma_presets"].items())
+        if presets:
+            presets += f", else {m['default_sigma']:g}"
         t.add_row(m["name"], kind, "yes" if m["soar"] else "no",
-                  presets or f"{m['default_clip']:g}", "|".join(m["critic_rewards"]),
+                  (presets or f"{m['default_sigma']:g}") if m["soar"] else "-",
+                  "|".join(m["critic_rewards"]),
                   m["description"])
     out.print(t)
     out.print("--critic-reward env trains the critics on the stored env reward, as the paper's "

@@ -1,7 +1,7 @@
 """Training experts: plain SAC (L = 1) on the true reward, then mean-action demonstrations.
 
 Paper settings by default (algorithms.md section 5): lr 1e-3, alpha 0.2, batch 100, random
-actions first, `EXPERT_STEPS` training steps (1M for Hopper, 3M for the other MuJoCo tasks),
+actions first, the env table's `expert_steps` (1M for Hopper, 3M for the other MuJoCo tasks),
 64 episodes rolled out with the mean action. The metadata records what normalisation needs
 (deterministic and stochastic expert return, uniform-random return over >= 100 episodes) and
 how the data was made.
@@ -33,26 +33,19 @@ from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
+from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.loop import CHECKPOINT, Trainer
 from soar_core.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
 RANDOM_EPISODES = 100  # episodes of the uniform-random policy behind `random_return`
-EXPERT_RANDOM_EPISODES = 10  # uniform-random episodes (x T steps) before SAC updates start
-# SAC training steps of an expert (the paper's); other envs train for their default budget.
-EXPERT_STEPS: dict[str, int] = {
-    "Hopper-v5": 1_000_000,
-    "Walker2d-v5": 3_000_000,
-    "HalfCheetah-v5": 3_000_000,
-    "Ant-v5": 3_000_000,
-    "Humanoid-v5": 3_000_000,
-}
 TRAIN_DIR, TRAIN_CONFIG, FINAL = "training", "config.json", "final.pt"
 
 
 def expert_steps(env_id: str) -> int:
-    return EXPERT_STEPS.get(env_id, env_info(env_id).default_steps)
+    """SAC training steps of an expert: the paper's, from the env's table."""
+    return env_hyperparams(env_id).expert_steps
 
 
 class Progress:
@@ -100,7 +93,7 @@ def expert_config(env_id: str, steps: int | None = None, seed: int = 0,
                   loop: dict[str, Any] | None = None) -> RunConfig:
     """The SAC configuration an expert trains with (`loop` overrides are for tests)."""
     cfg = resolve("sac", env_id, seed, steps or expert_steps(env_id))
-    cfg.loop.eval_episodes = 5  # a progress signal only; the saved returns come from `episodes`
+    cfg.loop.eval_episodes = EXPERT_EVAL_EPISODES  # the saved returns come from `episodes`
     # the spec's 10 random episodes (10 x T uniform steps) before any update
     cfg.loop.start_steps = cfg.loop.update_after = EXPERT_RANDOM_EPISODES * cfg.loop.horizon
     for k, v in (loop or {}).items():

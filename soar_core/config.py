@@ -1,8 +1,8 @@
-"""Run configuration: explicit dataclasses plus per-environment presets (rl-zoo style).
+"""Run configuration: one `RunConfig` per run, resolved once (`runs.resolve`) and carried whole.
 
 A run is fully described by a `RunConfig`; its hash is the run id, so every hyperparameter that
-changes the result must live here. Presets hold the paper's values (algorithms.md sections 1, 5,
-6); cheap environments get a smaller loop so that a demo finishes in minutes.
+changes the result must live here. The values come from the dataclass defaults, the per-env table
+(`soar_core.hyperparams`) and the method's own table, then the command line.
 """
 
 from __future__ import annotations
@@ -27,6 +27,13 @@ CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "ten
 # A new field with a default that keeps today's behaviour goes here (tests/test_run_ids.py pins
 # the ids of a fixed set of configurations).
 ID_NEUTRAL: dict[str, Any] = {"expert_data": ""}
+# Fields renamed after schema 2 without a change of meaning (new dotted name -> old). Run ids hash
+# the old spelling and configs saved with it load, so a rename renames no finished run.
+RENAMED: dict[str, str] = {"sac.sigma": "sac.clip", "method.reward_bound": "method.reward_clip",
+                           "method.disc_logit_bound": "method.disc_clip"}
+# Fields whose per-env paper value was implicit (None: "the paper's") until it became data in the
+# method's table: at that value the id still hashes None.
+WAS_IMPLICIT = ("method.disc_blocks",)
 
 
 @dataclass
@@ -74,10 +81,22 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> RunConfig:
-        d = dict(d)
-        sac = dict(d.pop("sac"))
+        """A config from `to_dict` (a run folder's config.json), old spellings (`RENAMED`) and
+        implicit values (`WAS_IMPLICIT`) included."""
+        d = {k: dict(v) if isinstance(v, dict) else v for k, v in d.items()}
+        for new, old in RENAMED.items():
+            section, new_leaf = new.split(".")
+            old_leaf = old.split(".")[1]
+            if old_leaf in d.get(section, {}):
+                d[section][new_leaf] = d[section].pop(old_leaf)
+        sac = d.pop("sac")
         sac["hidden"] = tuple(sac["hidden"])
-        return cls(sac=SACConfig(**sac), loop=LoopConfig(**d.pop("loop")), **d)
+        cfg = cls(sac=SACConfig(**sac), loop=LoopConfig(**d.pop("loop")), **d)
+        for dotted in WAS_IMPLICIT:
+            leaf = dotted.split(".")[1]
+            if leaf in cfg.method and cfg.method[leaf] is None:
+                cfg.method[leaf] = _paper_value(cfg, leaf)
+        return cfg
 
     def run_id(self) -> str:
         d = self.to_dict()
@@ -91,6 +110,14 @@ class RunConfig:
                 owner = owner[key]
             if leaf in owner and owner[leaf] == neutral:
                 owner.pop(leaf)
+        for new, old in RENAMED.items():
+            section, new_leaf = new.split(".")
+            if new_leaf in d[section]:
+                d[section][old.split(".")[1]] = d[section].pop(new_leaf)
+        for dotted in WAS_IMPLICIT:
+            leaf = dotted.split(".")[1]
+            if leaf in d["method"] and d["method"][leaf] == _paper_value(self, leaf):
+                d["method"][leaf] = None
         d["schema"] = SCHEMA_VERSION
         blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
@@ -99,25 +126,8 @@ class RunConfig:
         return f"{self.env}__{self.algo}__s{self.seed}__{self.run_id()}"
 
 
-# Per-environment overrides of the loop and SAC defaults, and of the reward-net width.
-ENV_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    "Hopper-v5": {},
-    "Walker2d-v5": {},
-    "HalfCheetah-v5": {},
-    "Ant-v5": {"method": {"reward_hidden": (128, 128)}},
-    "Humanoid-v5": {},
-    # Cheap environments: shorter iterations so a run shows learning within minutes on a CPU.
-    "Pendulum-v1": {
-        "loop": {"iteration_steps": 1000, "horizon": 200, "rollouts": 10, "eval_episodes": 10},
-        # CSIL's 10 epochs at lr 1e-4 are ~130 steps on 3200 pairs: a prior worse than random
-        "method": {"reward_lr": 1e-3, "reward_steps": 5, "bc_lr": 1e-3, "bc_epochs": 100},
-    },
-    "InvertedPendulum-v5": {
-        "loop": {"iteration_steps": 2000, "eval_episodes": 10},
-        "method": {"reward_lr": 1e-3, "reward_steps": 5},
-    },
-}
+def _paper_value(cfg: RunConfig, leaf: str) -> Any:
+    """The value of method field `leaf` that the method's tables give on cfg's env."""
+    from soar_core.methods import METHODS  # the registry imports the learners: only when needed
 
-
-def env_preset(env_id: str) -> dict[str, dict[str, Any]]:
-    return ENV_PRESETS.get(env_id, {})
+    return METHODS[cfg.base_algo].method_defaults(cfg.env).get(leaf)

@@ -1,7 +1,8 @@
-"""Environments soar knows, with their episode cap and the paper's step budget.
+"""Environments soar knows, with their shapes and episode cap.
 
 Every environment is a plain Gymnasium id; `EnvInfo` only records what the loop needs to plan a
-run (shapes, T, default budget) so that `soar list` and `soar run --dry-run` need no simulator.
+run (shapes, T) so that `soar list` and `soar run --dry-run` need no simulator. Budgets and other
+per-env hyperparameters are in `soar_core.hyperparams`.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ class EnvInfo:
     obs_dim: int
     act_dim: int
     horizon: int  # T, the episode cap
-    default_steps: int  # policy-phase env steps of a full run (the paper's plot cap)
     cheap: bool = False  # seconds-scale, for demos and tests
     act_limit: float = 1.0  # the action box is [-act_limit, act_limit]^act_dim
 
@@ -28,13 +28,13 @@ class EnvInfo:
 ENVIRONMENTS: dict[str, EnvInfo] = {
     e.env_id: e
     for e in [
-        EnvInfo("Hopper-v5", 11, 3, 1000, 1_000_000),
-        EnvInfo("Walker2d-v5", 17, 6, 1000, 1_500_000),
-        EnvInfo("Ant-v5", 105, 8, 1000, 1_200_000),
-        EnvInfo("Humanoid-v5", 348, 17, 1000, 1_000_000, act_limit=0.4),
-        EnvInfo("HalfCheetah-v5", 17, 6, 1000, 1_500_000),
-        EnvInfo("Pendulum-v1", 3, 1, 200, 30_000, cheap=True, act_limit=2.0),
-        EnvInfo("InvertedPendulum-v5", 4, 1, 1000, 50_000, cheap=True, act_limit=3.0),
+        EnvInfo("Hopper-v5", 11, 3, 1000),
+        EnvInfo("Walker2d-v5", 17, 6, 1000),
+        EnvInfo("Ant-v5", 105, 8, 1000),
+        EnvInfo("Humanoid-v5", 348, 17, 1000, act_limit=0.4),
+        EnvInfo("HalfCheetah-v5", 17, 6, 1000),
+        EnvInfo("Pendulum-v1", 3, 1, 200, cheap=True, act_limit=2.0),
+        EnvInfo("InvertedPendulum-v5", 4, 1, 1000, cheap=True, act_limit=3.0),
     ]
 }
 TABULAR_ENVS = ("tabular-hard",)

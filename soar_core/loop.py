@@ -250,7 +250,7 @@ class Trainer:
         cfg = self.cfg
         return {
             "env": cfg.env, "algo": cfg.algo, "base_algo": cfg.base_algo, "soar": cfg.soar,
-            "critics": cfg.sac.critics, "clip": float(cfg.sac.clip), "seed": cfg.seed,
+            "critics": cfg.sac.critics, "clip": float(cfg.sac.sigma), "seed": cfg.seed,
             "experts": cfg.experts, "critic_reward": cfg.critic_reward,
             "precision": cfg.sac.precision, "run_id": cfg.run_id(),
             "iteration": it + 1,

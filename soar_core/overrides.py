@@ -14,12 +14,12 @@ import dataclasses
 import math
 from typing import Any
 
-from soar_core.config import LoopConfig, RunConfig
+from soar_core.config import RENAMED, LoopConfig, RunConfig
 from soar_core.errors import UsageError, did_you_mean
 from soar_core.methods import parse_algo
 from soar_core.sac import SACConfig
 
-OWN_OPTIONS = {"sac.critics": "--critics", "sac.clip": "--clip", "sac.precision": "--precision"}
+OWN_OPTIONS = {"sac.critics": "--critics", "sac.sigma": "--clip", "sac.precision": "--precision"}
 AT_LEAST_ONE = {"sac.batch_size", "sac.buffer_size", "loop.iteration_steps", "loop.rollouts",
                 "loop.eval_episodes", "loop.horizon", "loop.checkpoint_every",
                 "method.reward_steps", "method.bc_epochs", "method.bc_batch"}
@@ -45,6 +45,11 @@ def parse_set(items: list[str] | None) -> list[tuple[str, list[str]]]:
             raise UsageError(f"--set expects KEY=V1,V2,... (e.g. sac.kappa=0.5,1,2), got '{item}'")
         if key in OWN_OPTIONS:
             raise UsageError(f"--set {key}: use {OWN_OPTIONS[key]} for it")
+        renamed = {old: new for new, old in RENAMED.items()}
+        if key in renamed:
+            raise UsageError(f"--set {key}: renamed {renamed[key]}"
+                             + (f" (use {OWN_OPTIONS[renamed[key]]})"
+                                if renamed[key] in OWN_OPTIONS else ""))
         if key in {k for k, _ in out}:
             raise UsageError(f"--set {key} given twice: put all its values in one list")
         out.append((key, raw))

@@ -25,7 +25,7 @@ class RewardConfig:
     reward_lr: float = 1e-4
     reward_weight_decay: float = 1e-3
     reward_steps: int = 1  # Adam steps per iteration (1 in the paper)
-    reward_clip: float = 10.0
+    reward_bound: float = 10.0  # r_theta clamped to +-reward_bound
 
 
 class LearnedReward:
@@ -33,7 +33,7 @@ class LearnedReward:
                  device: torch.device):
         self.state_only = state_only
         self.net = RewardNet(obs_dim if state_only else obs_dim + act_dim, tuple(cfg.reward_hidden),
-                             cfg.reward_clip).to(device)
+                             cfg.reward_bound).to(device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.reward_lr,
                                     weight_decay=cfg.reward_weight_decay, betas=(0.9, 0.999))
 

@@ -18,10 +18,11 @@ from typing import Any
 import torch
 
 from soar_core import provenance
-from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig, env_preset
+from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError, did_you_mean
 from soar_core.experts import DEFAULT_ROOT, dataset_dir, fingerprint, load_expert
+from soar_core.hyperparams import EnvHyperparams, env_hyperparams
 from soar_core.loop import Interrupted, Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
 from soar_core.packed import NotPackable, PackedTrainer
@@ -43,12 +44,13 @@ MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not a
 
 
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
-            critics: int | None = None, clip: float | None = None,
+            critics: int | None = None, sigma: float | None = None,
             device: str = "auto", expert_root: Path = DEFAULT_ROOT,
             critic_reward: str = "learned", precision: str = "fp32") -> RunConfig:
-    """Presets of the env and the method, then the explicit grid values on top.
+    """The defaults, the env's table (`soar_core.hyperparams`), the method's table, then the
+    explicit grid values on top.
 
-    Without `critics`/`clip`, a +soar method uses L = 4 and its per-env sigma; a base method is
+    Without `critics`/`sigma`, a +soar method uses L = 4 and its per-env sigma; a base method is
     always L = 1 (the grid axes only multiply +soar methods). `critic_reward="env"` is the
     paper-code mode (critics on the stored env reward) where the method has one.
     """
@@ -64,46 +66,41 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
     if precision not in PRECISIONS:
         raise UsageError(f"--precision must be one of {', '.join(PRECISIONS)}, got '{precision}'")
     info = env_info(env)
-    preset = env_preset(env)
-    loop = LoopConfig(**{"horizon": info.horizon, **preset.get("loop", {})})
-    check_preset(env, preset)
-    method_fields = {f.name for f in dataclasses.fields(a.method.Config)}
-    # an env's method block is shared by all methods: each takes the keys it has
-    method_cfg = {k: v for k, v in preset.get("method", {}).items() if k in method_fields}
-    method_cfg = dataclasses.asdict(a.method.Config(**method_cfg))
-    sac = SACConfig(**{**preset.get("sac", {}), **a.method.sac_overrides}, precision=precision)
+    table = env_hyperparams(env)
+    check_preset(env, table)
+    loop = LoopConfig(**{"horizon": info.horizon, **table.loop})
+    method_cfg = a.method.method_defaults(env)
+    sac = SACConfig(**{**table.sac, **a.method.sac_overrides}, precision=precision)
     if a.soar:
         sac.critics = SOAR_CRITICS if critics is None else critics
-        sac.clip = a.method.clip_for(env) if clip is None else clip
+        sac.sigma = a.method.sigma_for(env) if sigma is None else sigma
     for name, value in (("steps", steps), ("experts", experts), ("critics", sac.critics)):
         if value is not None and value <= 0:
             raise UsageError(f"--{name} must be positive, got {value}")
-    if not math.isfinite(sac.clip) or sac.clip < 0:
-        raise UsageError(f"--clip must be a finite number >= 0, got {sac.clip}")
+    if not math.isfinite(sac.sigma) or sac.sigma < 0:
+        raise UsageError(f"--clip must be a finite number >= 0, got {sac.sigma}")
     if sac.critics > MAX_CRITICS:
         raise UsageError(f"--critics must be at most {MAX_CRITICS}, got {sac.critics}")
     return RunConfig(env=env, algo=a.name, base_algo=a.method.name, soar=a.soar, seed=seed,
-                     steps=steps or info.default_steps, experts=experts,
+                     steps=steps or table.steps, experts=experts,
                      expert_data=fingerprint(env, expert_root) if a.method.needs_expert else "",
                      critic_reward=critic_reward,
                      sac=sac, loop=loop, method=method_cfg, device=device)
 
 
-def check_preset(env: str, preset: dict[str, dict[str, Any]]) -> None:
-    """Every key of an env preset names a field: of LoopConfig / SACConfig, or of at least one
+def check_preset(env: str, table: EnvHyperparams) -> None:
+    """Every key of an env's table names a field: of LoopConfig / SACConfig, or of at least one
     method's Config. A misspelt key is an error naming the nearest valid one, never dropped."""
     from soar_core.methods import METHODS
 
     valid = {"loop": {f.name for f in dataclasses.fields(LoopConfig)},
              "sac": {f.name for f in dataclasses.fields(SACConfig)},
              "method": {f.name for m in METHODS.values() for f in dataclasses.fields(m.Config)}}
-    for section, values in preset.items():
-        if section not in valid:
-            raise SoarError(f"preset of {env}: unknown section '{section}'"
-                            f"{did_you_mean(section, list(valid))}")
+    for section in valid:
+        values = getattr(table, section)
         for key in values:
             if key not in valid[section]:
-                raise SoarError(f"preset of {env}: unknown key {section}.{key}"
+                raise SoarError(f"hyperparameters of {env}: unknown key {section}.{key}"
                                 f"{did_you_mean(key, sorted(valid[section]))}")
 
 

@@ -38,7 +38,7 @@ class SACConfig:
     batch_size: int = 100
     buffer_size: int = 1_000_000
     critics: int = 1  # L, number of critic pairs
-    clip: float = 0.0  # sigma, the clip of the ensemble std in the actor's objective
+    sigma: float = 0.0  # the clip of the ensemble std in the actor's objective
     kappa: float = 1.0  # weight of the clipped std
     q_penalty: float = 0.0  # lambda of OPT-AIL's -lambda * mean(Q) critic term (0 elsewhere)
     precision: str = "fp32"  # "bf16": hidden-layer matmuls in bfloat16 (weights, losses fp32)
@@ -47,15 +47,15 @@ class SACConfig:
 PRECISIONS = ("fp32", "bf16")
 
 
-def optimistic_value(q_min: torch.Tensor, kappa: float, clip: float) -> torch.Tensor:
+def optimistic_value(q_min: torch.Tensor, kappa: float, sigma: float) -> torch.Tensor:
     """Q_opt = mean over pairs + kappa * clamp(std over pairs, 0, sigma); q_min is [L, B].
 
     The std is the unbiased one; with one pair it is defined as 0 (no optimism).
     """
     mean = q_min.mean(0)
-    if q_min.shape[0] == 1 or kappa == 0.0 or clip <= 0.0:
+    if q_min.shape[0] == 1 or kappa == 0.0 or sigma <= 0.0:
         return mean
-    return mean + kappa * q_min.std(0).clamp(0.0, clip)
+    return mean + kappa * q_min.std(0).clamp(0.0, sigma)
 
 
 def adam_step(opt: torch.optim.Adam, param: torch.Tensor, grad: torch.Tensor) -> None:
@@ -126,7 +126,7 @@ class SAC:
         act, logp = self.actor.sample(obs)
         q = self.q_pairs(obs.expand(self.L, -1, -1), act.expand(self.L, -1, -1), detach=True)
         q_min = q.min(1).values  # [L, B]
-        q_opt = optimistic_value(q_min, self.cfg.kappa, self.cfg.clip)
+        q_opt = optimistic_value(q_min, self.cfg.kappa, self.cfg.sigma)
         std = q_min.std(0).mean() if self.L > 1 else torch.zeros((), device=obs.device)
         return (self.cfg.alpha * logp - q_opt).mean(), std
 
@@ -228,9 +228,9 @@ class SAC:
         if L > 1:
             std_q = q_min.std(1, keepdim=True)
             q_std = std_q.mean((1, 2))
-            if cfg.kappa != 0.0 and cfg.clip > 0.0:
-                q_opt = mean + cfg.kappa * std_q.clamp(0.0, cfg.clip)
-                inside = (std_q <= cfg.clip).to(q.dtype)  # where the clamp passes gradient
+            if cfg.kappa != 0.0 and cfg.sigma > 0.0:
+                q_opt = mean + cfg.kappa * std_q.clamp(0.0, cfg.sigma)
+                inside = (std_q <= cfg.sigma).to(q.dtype)  # where the clamp passes gradient
                 dq_min = dq_min + cfg.kappa * inside * (q_min - mean) / ((L - 1) * std_q)
         loss = (cfg.alpha * logp - q_opt.squeeze(1)).mean(-1)  # [K]
         # into the critics (frozen) to reach the action: the min routes to the chosen twin

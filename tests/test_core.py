@@ -26,7 +26,7 @@ OBS, ACT = 5, 2
 
 def make_sac(L: int, clip: float = 5.0, **kw) -> SAC:
     torch.manual_seed(0)
-    cfg = SACConfig(hidden=(32, 32), critics=L, clip=clip, batch_size=8, **kw)
+    cfg = SACConfig(hidden=(32, 32), critics=L, sigma=clip, batch_size=8, **kw)
     return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), cfg, torch.device("cpu"))
 
 
@@ -120,7 +120,7 @@ def test_actor_loss_uses_optimism_and_leaves_critics_untouched():
     obs = torch.randn(16, OBS)
     torch.manual_seed(3)
     loss_opt, std = sac.actor_loss(obs)
-    sac.cfg.clip = 0.0
+    sac.cfg.sigma = 0.0
     torch.manual_seed(3)
     loss_mean, _ = sac.actor_loss(obs)
     assert std > 0 and loss_opt < loss_mean  # the bonus raises Q_opt, lowering the loss

@@ -338,7 +338,7 @@ def test_each_pair_bootstraps_from_its_own_targets_only() -> None:
 def test_actor_objective_is_mean_plus_clipped_unbiased_std() -> None:
     torch.manual_seed(0)
     sac = SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT),
-              SACConfig(hidden=(16, 16), critics=3, clip=1.0, kappa=0.7), torch.device("cpu"))
+              SACConfig(hidden=(16, 16), critics=3, sigma=1.0, kappa=0.7), torch.device("cpu"))
     with torch.no_grad():  # spread the pairs so their std straddles sigma
         for j in range(6):
             sac.critic.biases[-1][j].add_(float(j // 2) * 0.8)
@@ -350,7 +350,7 @@ def test_actor_objective_is_mean_plus_clipped_unbiased_std() -> None:
         std = q.std(0, unbiased=True)
         sigma = std.median().item()  # half the states are clipped, half are not
         hand = (0.2 * logp - (q.mean(0) + 0.7 * std.clamp(0.0, sigma))).mean()
-    sac.cfg.clip = sigma
+    sac.cfg.sigma = sigma
     torch.manual_seed(5)
     loss, _ = sac.actor_loss(obs)
     assert loss.item() == pytest.approx(hand.item(), abs=1e-6)

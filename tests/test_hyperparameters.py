@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from soar_cli.app import app
 from soar_cli.sweep import expand_grid, run_sweep
 from soar_core import paths
+from soar_core.envs import ENVIRONMENTS
 from soar_core.errors import UsageError
 from soar_core.overrides import apply, parse_set
 from soar_core.report import load_results
@@ -37,6 +38,14 @@ PINNED = {
     ("ml-irl+soar", "Hopper-v5", 0, 100_000, "env"): "d5bbd3bcc0df",
     ("ml-irl+soar", "Hopper-v5", 1, 100_000, "learned"): "d9c7925d960e",
     ("sac", "Walker2d-v5", 3, 50_000, "env"): "bcb62f1e18e1",
+    # made before sigma, reward_bound, disc_logit_bound were renamed and disc_blocks became data
+    ("rkl", "Ant-v5", 0, 100_000, "learned"): "aaf2dc1df0a3",
+    ("rkl+soar", "Ant-v5", 2, 100_000, "env"): "897ac2f653e4",
+    ("rkl+soar", "Hopper-v5", 0, 100_000, "learned"): "e9fb44f25b55",
+    ("csil+soar", "Hopper-v5", 0, 100_000, "learned"): "f87d9bf081ed",
+    ("gail", "Hopper-v5", 0, 100_000, "learned"): "75feb2690ab6",
+    ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "ab75a70100ff",
+    ("sqil+soar", "Walker2d-v5", 1, 50_000, "learned"): "a1a734e6bbd1",
 }
 
 
@@ -49,7 +58,7 @@ def test_run_ids_of_existing_configurations_are_pinned(point) -> None:
 
 def test_the_pinned_ids_name_the_shipped_study_folders() -> None:
     shipped = {p.name.rsplit("__", 1)[1] for p in (ROOT / "docs/reference-study/runs").glob("H*")}
-    assert {v for k, v in PINNED.items() if k[0] != "sac"} <= shipped
+    assert {v for k, v in PINNED.items() if k[0] in ("ml-irl", "ml-irl+soar")} <= shipped
 
 
 # ---------------------------------------------------------------------------------- --set
@@ -279,15 +288,66 @@ def test_the_live_display_sums_the_running_runs_speed_into_a_sweep_eta(tmp_path)
     assert sweep_speed(dirs, dict.fromkeys(dirs, "pending")) == ""
 
 
-def test_a_misspelt_preset_key_is_an_error_not_dropped(monkeypatch) -> None:
-    from soar_core import config
-    from soar_core.errors import SoarError
+def test_every_shipped_table_resolves_and_a_misspelt_key_is_an_error(monkeypatch) -> None:
+    import dataclasses
 
-    for env in config.ENV_PRESETS:  # the shipped presets are all valid
-        resolve("ml-irl", env, 0, 1000, expert_root=EXPERTS) if env != "tabular-hard" else None
-    monkeypatch.setitem(config.ENV_PRESETS, "Hopper-v5", {"method": {"reward_lrr": 1e-3}})
+    from soar_core import hyperparams
+    from soar_core.errors import SoarError
+    from soar_core.methods import METHODS, RKL, algorithm_names
+
+    for env in hyperparams.ENV_HYPERPARAMS:  # every env x method table is valid
+        for algo in algorithm_names():
+            resolve(algo, env, 0, 1000, expert_root=EXPERTS)
+    assert set(hyperparams.ENV_HYPERPARAMS) == set(ENVIRONMENTS)
+    for m in METHODS.values():
+        assert set(m.per_env) <= set(ENVIRONMENTS), m.name
+    table = hyperparams.ENV_HYPERPARAMS["Hopper-v5"]
+    monkeypatch.setitem(hyperparams.ENV_HYPERPARAMS, "Hopper-v5",
+                        dataclasses.replace(table, method={"reward_lrr": 1e-3}))
     with pytest.raises(SoarError, match=r"unknown key method.reward_lrr \(did you mean 'reward_lr'"):
         resolve("ml-irl", "Hopper-v5", 0, 1000, expert_root=EXPERTS)
-    monkeypatch.setitem(config.ENV_PRESETS, "Hopper-v5", {"lop": {"horizon": 10}})
-    with pytest.raises(SoarError, match="unknown section 'lop'"):
+    monkeypatch.setitem(hyperparams.ENV_HYPERPARAMS, "Hopper-v5",
+                        dataclasses.replace(table, loop={"horizn": 10}))
+    with pytest.raises(SoarError, match=r"unknown key loop.horizn \(did you mean 'horizon'"):
         resolve("ml-irl", "Hopper-v5", 0, 1000, expert_root=EXPERTS)
+    monkeypatch.setitem(RKL.per_env, "Ant-v5", {"sigma": 0.8, "disc_block": 5})
+    with pytest.raises(SoarError, match=r"rkl's per_env table for Ant-v5: unknown key 'disc_block' "
+                                        r"\(did you mean 'disc_blocks'"):
+        resolve("rkl", "Ant-v5", 0, 1000, expert_root=EXPERTS)
+
+
+def test_per_env_values_resolve_into_the_config() -> None:
+    ant = resolve("rkl+soar", "Ant-v5", 0, 1000, expert_root=EXPERTS)
+    assert ant.sac.sigma == 0.8 and ant.method["disc_blocks"] == 5  # RKL's own table
+    assert ant.method["reward_hidden"] == (128, 128)  # the env's table, for every reward net
+    hop = resolve("rkl+soar", "Hopper-v5", 0, 1000, expert_root=EXPERTS)
+    assert hop.sac.sigma == 50 and hop.method["disc_blocks"] == 2
+    assert hop.method["reward_hidden"] == (64, 64)
+    assert resolve("csil", "Ant-v5", 0, 1000, expert_root=EXPERTS).method["reward_hidden"] == (
+        128, 128)  # CSIL's q has the reward net's widths
+
+
+def test_renamed_fields_keep_run_ids_and_old_configs_load() -> None:
+    from soar_core.config import RunConfig
+
+    cfg = resolve("rkl+soar", "Ant-v5", 0, 1000, expert_root=EXPERTS)
+    old = cfg.to_dict()  # as a run folder's config.json of before the renames spelt it
+    old["sac"]["clip"] = old["sac"].pop("sigma")
+    old["method"]["disc_clip"] = old["method"].pop("disc_logit_bound")
+    old["method"]["reward_clip"] = old["method"].pop("reward_bound")
+    old["method"]["disc_blocks"] = None  # "the paper's per-env depth"
+    back = RunConfig.from_dict(old)
+    assert back == cfg and back.run_id() == cfg.run_id()
+    deeper = apply(cfg, {"method.disc_blocks": "3"})  # a real change is a new run
+    assert deeper.run_id() != cfg.run_id()
+    assert RunConfig.from_dict(deeper.to_dict()).method["disc_blocks"] == 3
+
+
+@pytest.mark.parametrize("item, needle", [
+    ("sac.clip=1", "--set sac.clip: renamed sac.sigma (use --clip)"),
+    ("method.reward_clip=1", "--set method.reward_clip: renamed method.reward_bound"),
+])
+def test_set_of_an_old_name_says_its_new_one(item, needle) -> None:
+    with pytest.raises(UsageError) as e:
+        parse_set([item])
+    assert needle in str(e.value)

@@ -85,10 +85,10 @@ def test_registry_flags_and_presets() -> None:
     assert {m: METHODS[m].state_only for m in NEW} == {
         "rkl": True, "csil": False, "gail": False, "sqil": None, "opt-ail": True,
         "opt-ail-sa": False, "bc": None}
-    assert resolve("rkl+soar", "Walker2d-v5", 0).sac.clip == 30
-    assert resolve("rkl+soar", "Ant-v5", 0).sac.clip == 0.8
-    assert resolve("csil+soar", "Humanoid-v5", 0).sac.clip == 0.1
-    assert resolve("gail+soar", "Hopper-v5", 0).sac.clip == METHODS["gail"].default_clip
+    assert resolve("rkl+soar", "Walker2d-v5", 0).sac.sigma == 30
+    assert resolve("rkl+soar", "Ant-v5", 0).sac.sigma == 0.8
+    assert resolve("csil+soar", "Humanoid-v5", 0).sac.sigma == 0.1
+    assert resolve("gail+soar", "Hopper-v5", 0).sac.sigma == METHODS["gail"].default_sigma
     assert resolve("sqil+soar", "Hopper-v5", 0).sac.critics == 4
     assert resolve("opt-ail", "Hopper-v5", 0).sac.q_penalty == 1e-3
     assert resolve("opt-ail-sa", "Hopper-v5", 0).sac.q_penalty == 1e-3
@@ -187,8 +187,9 @@ def test_rkl_update_raises_reward_on_expert_states() -> None:
     assert diag["disc_acc_expert"] > 0.8 and diag["disc_acc_agent"] > 0.8
     assert diag["logit_expert"] > 0 > diag["logit_agent"]
     assert gap() > before + 0.1
-    assert make("rkl", env_id="Ant-v5").disc.blocks.__len__() == 5
-    assert make("rkl", env_id="Ant-v5", disc_blocks=3).disc.blocks.__len__() == 3
+    ant = {k: v for k, v in resolve("rkl", "Ant-v5", 0).method.items() if k != "reward_hidden"}
+    assert len(make("rkl", **ant).disc.blocks) == 5 and len(make("rkl").disc.blocks) == 2
+    assert len(make("rkl", disc_blocks=3).disc.blocks) == 3
     assert resolve("rkl", "Ant-v5", 0).method["reward_hidden"] == (128, 128)
 
 
@@ -215,7 +216,7 @@ def test_csil_pretrain_freezes_q_and_optional_clip_bounds_reward() -> None:
     rand = torch.as_tensor(np.random.default_rng(0).uniform(-1.99, 1.99, size=e.actions.shape),
                            dtype=torch.float32)
     # the optional clip (off by default) bounds the unbounded-below log q
-    clipped = make("csil", bc_lr=3e-3, bc_epochs=100, bc_batch=64, reward_clip=0.05)
+    clipped = make("csil", bc_lr=3e-3, bc_epochs=100, bc_batch=64, reward_bound=0.05)
     clipped.pretrain()
     with torch.no_grad():
         assert m.reward(obs, rand, obs).abs().max() > 0.05

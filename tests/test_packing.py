@@ -58,8 +58,8 @@ def streams(n: int) -> list[torch.Generator]:
     return [torch.Generator().manual_seed(100 + k) for k in range(n)]
 
 
-@pytest.mark.parametrize("cfg", [dict(critics=1), dict(critics=3, clip=0.5, kappa=0.7),
-                                 dict(critics=2, clip=5.0, q_penalty=1e-3)])
+@pytest.mark.parametrize("cfg", [dict(critics=1), dict(critics=3, sigma=0.5, kappa=0.7),
+                                 dict(critics=2, sigma=5.0, q_penalty=1e-3)])
 def test_a_packed_step_is_each_seeds_own_step(cfg) -> None:
     K = 3
     singles, packed_from = sacs(K, **cfg), sacs(K, **cfg)
@@ -90,7 +90,7 @@ def test_a_packed_step_is_each_seeds_own_step(cfg) -> None:
 
 
 def test_packing_and_exporting_round_trips_every_number() -> None:
-    members = sacs(2, critics=2, clip=1.0)
+    members = sacs(2, critics=2, sigma=1.0)
     for s, data in zip(members, batches(2, 2, 3), strict=True):
         s.update(*data)
     before = [json.dumps({n: {k: v.tolist() for k, v in getattr(s, n).state_dict().items()}

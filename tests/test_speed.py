@@ -46,10 +46,10 @@ def flat_grad(module: torch.nn.Module) -> torch.Tensor:
 
 @pytest.mark.parametrize("cfg", [
     dict(critics=1),
-    dict(critics=3, clip=100.0),
-    dict(critics=3, clip=0.5, kappa=0.7),  # some states clipped, some not
-    dict(critics=2, clip=5.0, q_penalty=1e-3),
-    dict(critics=4, clip=0.0),
+    dict(critics=3, sigma=100.0),
+    dict(critics=3, sigma=0.5, kappa=0.7),  # some states clipped, some not
+    dict(critics=2, sigma=5.0, q_penalty=1e-3),
+    dict(critics=4, sigma=0.0),
 ])
 def test_hand_written_update_equals_autograd(cfg) -> None:
     fast, ref = pair(**cfg)
@@ -80,8 +80,8 @@ def test_hand_written_update_equals_autograd(cfg) -> None:
 
 
 def test_bf16_update_is_close_to_fp32() -> None:
-    fast, _ = pair(critics=2, clip=5.0)
-    slow, _ = pair(critics=2, clip=5.0, precision="bf16")
+    fast, _ = pair(critics=2, sigma=5.0)
+    slow, _ = pair(critics=2, sigma=5.0, precision="bf16")
     bt, obs = batch(2)
     torch.manual_seed(3)
     fast.update(bt, obs)
@@ -120,7 +120,7 @@ def test_hand_written_update_equals_autograd_on_cuda() -> None:
     dev = torch.device("cuda")
     torch.manual_seed(0)
     low, high = np.full(ACT, -1.0), np.full(ACT, 1.0)
-    cfg = SACConfig(hidden=(24, 24), critics=3, clip=0.5)
+    cfg = SACConfig(hidden=(24, 24), critics=3, sigma=0.5)
     fast, ref = SAC(OBS, ACT, low, high, cfg, dev), SAC(OBS, ACT, low, high, cfg, dev)
     ref.load_state_dict(fast.state_dict())
     bt, obs = batch(3)

@@ -53,7 +53,7 @@ def test_grid_axes_multiply_soar_methods_only(tmp_path):
     assert {c.sac.critics for c in base} == {1}
     soar = [j.cfg for j in jobs if j.cfg.soar]
     assert {c.sac.critics for c in soar} == {1, 2, 4, 8}
-    assert {c.sac.clip for c in soar} == {0.5, 5.0, 50.0}
+    assert {c.sac.sigma for c in soar} == {0.5, 5.0, 50.0}
     assert {j.cfg.experts for j in jobs} == {1, 16}
 
 
@@ -72,7 +72,7 @@ def test_run_ids_stable_across_processes_and_sensitive_to_every_value(tmp_path):
                 resolve("ml-irl+soar", "Pendulum-v1", 0, 3000),
                 resolve("ml-irl+soar", "Pendulum-v1", 0, 2000, experts=8),
                 resolve("ml-irl+soar", "Pendulum-v1", 0, 2000, critics=2),
-                resolve("ml-irl+soar", "Pendulum-v1", 0, 2000, clip=0.5)]
+                resolve("ml-irl+soar", "Pendulum-v1", 0, 2000, sigma=0.5)]
     for field, value in (("loop", "rollouts"), ("sac", "critic_lr"), ("sac", "batch_size")):
         cfg = resolve("ml-irl+soar", "Pendulum-v1", 0, 2000)
         obj = getattr(cfg, field)

@@ -7,6 +7,7 @@ after each iteration's rollouts. Everything else (SAC, the ensemble, the loop) i
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -14,7 +15,9 @@ import numpy as np
 import torch
 
 from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.errors import SoarError, did_you_mean
 from soar_core.experts import ExpertData
+from soar_core.hyperparams import env_hyperparams
 from soar_core.rewards import LearnedReward, RewardConfig
 from soar_core.rollout import Episodes
 
@@ -54,17 +57,32 @@ class Method:
     # whether `--critic-reward env` (the public code's critics, on the env reward) applies
     env_critics_apply: ClassVar[bool] = False
     env_critics_refusal: ClassVar[str] = "its public code does not train critics on the env reward"
-    Config: ClassVar[type] = NoConfig
-    clip_presets: ClassVar[dict[str, float]] = {}  # sigma of +soar per environment
-    default_clip: ClassVar[float] = 5.0  # sigma where no preset exists
-    sac_overrides: ClassVar[dict[str, Any]] = {}  # e.g. OPT-AIL's q_penalty
+    Config: ClassVar[type] = NoConfig  # the method's hyperparameters and their defaults
+    default_sigma: ClassVar[float] = 5.0  # sigma of +soar where `per_env` gives none
+    # The method's own per-env values: "sigma" (of +soar) and fields of Config. What every method
+    # shares on an env is in `soar_core.hyperparams` instead.
+    per_env: ClassVar[dict[str, dict[str, Any]]] = {}
+    sac_overrides: ClassVar[dict[str, Any]] = {}  # the method's SAC values, e.g. OPT-AIL's q_penalty
 
     def __init__(self, ctx: Context, cfg: Any):
         self.ctx, self.cfg = ctx, cfg
 
     @classmethod
-    def clip_for(cls, env_id: str) -> float:
-        return cls.clip_presets.get(env_id, cls.default_clip)
+    def sigma_for(cls, env_id: str) -> float:
+        return cls.per_env.get(env_id, {}).get("sigma", cls.default_sigma)
+
+    @classmethod
+    def method_defaults(cls, env_id: str) -> dict[str, Any]:
+        """The Config of a run on env_id before the command line: the dataclass defaults, the
+        env's shared method values (for the fields this method has), then `per_env`."""
+        fields = {f.name for f in dataclasses.fields(cls.Config)}
+        shared = {k: v for k, v in env_hyperparams(env_id).method.items() if k in fields}
+        own = {k: v for k, v in cls.per_env.get(env_id, {}).items() if k != "sigma"}
+        unknown = sorted(set(own) - fields)
+        if unknown:
+            raise SoarError(f"{cls.name}'s per_env table for {env_id}: unknown key '{unknown[0]}'"
+                            f"{did_you_mean(unknown[0], sorted(fields | {'sigma'}))}")
+        return dataclasses.asdict(cls.Config(**{**shared, **own}))
 
     def pretrain(self) -> dict[str, float]:
         """Work done once before the loop (e.g. CSIL's behavioural cloning)."""

@@ -22,7 +22,7 @@ offered: both would need the method to reach SAC's actor, which the `Method` int
 give it.
 
 log q is unbounded below (an action far from a confident q's mean scores very low), as in the
-paper; `reward_clip` > 0 clamps r to +-reward_clip (off by default). The reward never changes
+paper; `reward_bound` > 0 clamps r to +-reward_bound (off by default). The reward never changes
 after pre-training, so the method reads no agent rollouts (`needs_rollouts = False`: no reward
 rollouts are collected, and `env_steps_total` counts only the policy phase).
 """
@@ -52,7 +52,7 @@ class CSILConfig:
     bc_epochs: int = 10
     reward_scale: float = 0.1  # r = reward_scale * (log q - log p)
     action_eps: float = 1e-4  # squashed prior: boundary actions pulled this far inside
-    reward_clip: float = 0.0  # > 0: clamp r to +-reward_clip; 0: the paper's unclipped reward
+    reward_bound: float = 0.0  # > 0: clamp r to +-reward_bound; 0: the paper's unbounded reward
 
 
 class CSIL(Method):
@@ -63,8 +63,13 @@ class CSIL(Method):
     env_critics_apply = True
     learns_reward = True  # the frozen log-ratio of the BC policy and the prior
     Config = CSILConfig
-    clip_presets = {"Hopper-v5": 5, "Walker2d-v5": 0.5, "Ant-v5": 10, "Humanoid-v5": 0.1,
-                    "HalfCheetah-v5": 5}
+    per_env = {  # sigma of +soar (algorithms.md section 5)
+        "Hopper-v5": {"sigma": 5},
+        "Walker2d-v5": {"sigma": 0.5},
+        "Ant-v5": {"sigma": 10},
+        "Humanoid-v5": {"sigma": 0.1},
+        "HalfCheetah-v5": {"sigma": 5},
+    }
 
     def __init__(self, ctx: Context, cfg: CSILConfig):
         super().__init__(ctx, cfg)
@@ -95,8 +100,8 @@ class CSIL(Method):
 
     def reward(self, obs, act, next_obs):
         r = self.cfg.reward_scale * (self.log_q(obs, act) - self.log_p)
-        clip = self.cfg.reward_clip
-        return r.clamp(-clip, clip) if clip > 0 else r
+        bound = self.cfg.reward_bound
+        return r.clamp(-bound, bound) if bound > 0 else r
 
     def state_dict(self):
         return {"q": self.q.state_dict()}

@@ -44,7 +44,7 @@ class GAILConfig:
     disc_batch: int = 256  # expert rows and agent rows per step
     disc_lr: float = 3e-4
     disc_weight_decay: float = 1e-4
-    disc_clip: float = 10.0
+    disc_logit_bound: float = 10.0  # logits clamped to +-10
     reward_form: str = "softplus"  # softplus: -log(1 - sigmoid(D)); logit: D
 
 
@@ -56,7 +56,7 @@ class GAIL(Method):
                            "discriminator's reward")
     Config = GAILConfig
     learns_reward = True  # -log(1 - D(s, a)) of the discriminator
-    default_clip = 10.0
+    default_sigma = 10.0
 
     def __init__(self, ctx: Context, cfg: GAILConfig):
         super().__init__(ctx, cfg)
@@ -65,7 +65,7 @@ class GAIL(Method):
                              f"got '{cfg.reward_form}'")
         dev = ctx.device
         self.disc = ClampedMLP(ctx.obs_dim + ctx.act_dim, tuple(cfg.disc_hidden),
-                               cfg.disc_clip).to(dev)
+                               cfg.disc_logit_bound).to(dev)
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
                                          weight_decay=cfg.disc_weight_decay)
         e = ctx.expert

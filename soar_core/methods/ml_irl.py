@@ -13,8 +13,13 @@ class MLIRL(RewardNetMethod):
     name = "ml-irl"
     description = "maximum-likelihood IRL, state-only reward r(s')"
     state_only = True
-    clip_presets = {"Hopper-v5": 50, "Walker2d-v5": 0.5, "Ant-v5": 10, "Humanoid-v5": 5,
-                    "HalfCheetah-v5": 500}
+    per_env = {  # sigma of +soar (algorithms.md section 5)
+        "Hopper-v5": {"sigma": 50},
+        "Walker2d-v5": {"sigma": 0.5},
+        "Ant-v5": {"sigma": 10},
+        "Humanoid-v5": {"sigma": 5},
+        "HalfCheetah-v5": {"sigma": 500},
+    }
 
     def update(self, agent: Episodes) -> dict[str, float]:
         return ml_irl_update(self.r, transitions(agent, self.ctx.device), self.expert,
@@ -25,5 +30,10 @@ class MLIRLSA(MLIRL):
     name = "ml-irl-sa"
     description = "maximum-likelihood IRL, state-action reward r(s, a)"
     state_only = False
-    clip_presets = {"Hopper-v5": 10, "Walker2d-v5": 0.5, "Ant-v5": 5, "Humanoid-v5": 50,
-                    "HalfCheetah-v5": 50}
+    per_env = {  # sigma of +soar (algorithms.md section 5)
+        "Hopper-v5": {"sigma": 10},
+        "Walker2d-v5": {"sigma": 0.5},
+        "Ant-v5": {"sigma": 5},
+        "Humanoid-v5": {"sigma": 50},
+        "HalfCheetah-v5": {"sigma": 50},
+    }

@@ -26,18 +26,16 @@ from soar_core.networks import ResidualTanhDiscriminator
 from soar_core.rewards import RewardConfig, train_discriminator
 from soar_core.rollout import Episodes
 
-DISC_BLOCKS = {"Ant-v5": 5}  # residual blocks where `disc_blocks` is None (2 elsewhere)
-
 
 @dataclass
 class RKLConfig(RewardConfig):
     disc_hidden: int = 128
-    disc_blocks: int | None = None  # None: the paper's per-env depth (5 on Ant-v5, 2 elsewhere)
+    disc_blocks: int = 2  # residual blocks (5 on Ant-v5: `RKL.per_env`)
     disc_steps: int = 1200  # Adam steps per iteration
     disc_batch: int = 800  # expert rows and agent rows per step (800 + 800)
     disc_lr: float = 3e-4
     disc_weight_decay: float = 1e-4
-    disc_clip: float = 10.0  # logits clamped to +-10
+    disc_logit_bound: float = 10.0  # logits clamped to +-10
     demos: int = 10  # expert trajectories in the covariance
 
 
@@ -61,15 +59,19 @@ class RKL(RewardNetMethod):
     description = "f-IRL reverse KL: state discriminator + covariance step of r(s')"
     state_only = True
     Config = RKLConfig
-    clip_presets = {"Hopper-v5": 50, "Walker2d-v5": 30, "Ant-v5": 0.8, "Humanoid-v5": 100,
-                    "HalfCheetah-v5": 500}
+    per_env = {  # sigma of +soar (algorithms.md section 5); f-IRL's deeper D on Ant (section 6)
+        "Hopper-v5": {"sigma": 50},
+        "Walker2d-v5": {"sigma": 30},
+        "Ant-v5": {"sigma": 0.8, "disc_blocks": 5},
+        "Humanoid-v5": {"sigma": 100},
+        "HalfCheetah-v5": {"sigma": 500},
+    }
 
     def __init__(self, ctx: Context, cfg: RKLConfig):
         super().__init__(ctx, cfg)
         dev = ctx.device
-        blocks = cfg.disc_blocks if cfg.disc_blocks is not None else DISC_BLOCKS.get(ctx.env_id, 2)
-        self.disc = ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, blocks,
-                                              cfg.disc_clip).to(dev)
+        self.disc = ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, cfg.disc_blocks,
+                                              cfg.disc_logit_bound).to(dev)
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
                                          weight_decay=cfg.disc_weight_decay)
         self.expert_s = self.expert[2]  # s' of the demonstrations

@@ -37,7 +37,7 @@ class SQIL(Method):
     needs_rollouts = False
     env_critics_refusal = "its critics train on its 0/1 labels, in the public code too"
     Config = SQILConfig
-    default_clip = 1.0
+    default_sigma = 1.0
 
     def __init__(self, ctx: Context, cfg: SQILConfig):
         super().__init__(ctx, cfg)
