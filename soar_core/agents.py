@@ -26,15 +26,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.lazy import networks, torch
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
-from soar_core.networks import TanhGaussianActor
 from soar_core.results import atomic_torch_save
 from soar_core.rollout import Episodes, run_episodes
 
@@ -108,7 +107,7 @@ def rebuild(state: dict[str, Any], expert_root: Path = DEFAULT_ROOT) -> Agent:
     else:
         note = "no learned return: trained on the true reward"
     if state["actor"] is not None:
-        actor = TanhGaussianActor(info.obs_dim, info.act_dim, cfg.sac.hidden, low, high)
+        actor = networks.TanhGaussianActor(info.obs_dim, info.act_dim, cfg.sac.hidden, low, high)
         actor.load_state_dict(state["actor"])
 
         def policy(obs: np.ndarray, deterministic: bool) -> np.ndarray:

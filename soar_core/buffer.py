@@ -5,7 +5,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import torch
+
+from soar_core.lazy import torch
 
 
 class Batch(NamedTuple):

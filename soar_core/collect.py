@@ -26,7 +26,6 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-import torch
 
 import soar_core
 from soar_core.config import RunConfig
@@ -34,6 +33,7 @@ from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
+from soar_core.lazy import torch
 from soar_core.loop import CHECKPOINT, Trainer
 from soar_core.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.rollout import Episodes, run_episodes

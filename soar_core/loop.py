@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import torch
 
 from soar_core.agents import agent_state, save_agent
 from soar_core.buffer import ReplayBuffer
@@ -26,6 +25,7 @@ from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
 from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.lazy import torch
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
 from soar_core.results import append_log, atomic_torch_save, write_curve

@@ -22,20 +22,13 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import torch
 
 from soar_core.buffer import Batch
 from soar_core.config import RunConfig
 from soar_core.experts import DEFAULT_ROOT
+from soar_core.lazy import networks, no_grad, torch
 from soar_core.loop import Diverged, Interrupted, Trainer, episode_seeds
 from soar_core.methods import parse_algo
-from soar_core.networks import (
-    LOG_STD_MAX,
-    LOG_STD_MIN,
-    EnsembleMLP,
-    flatten_parameters,
-    grad_views,
-)
 from soar_core.sac import SAC
 
 
@@ -55,17 +48,17 @@ class PackedSAC(SAC):
         obs_dim = first.actor.linears()[0].in_features
         act_dim = first.actor.head.out_features // 2
         K, cfg = self.seeds, self.cfg
-        self.actor = EnsembleMLP(K, obs_dim, cfg.hidden, 2 * act_dim).to(self.device)
-        self.critic = EnsembleMLP(2 * K * self.L, obs_dim + act_dim, cfg.hidden).to(self.device)
-        self.target = EnsembleMLP(2 * K * self.L, obs_dim + act_dim, cfg.hidden).to(self.device)
+        self.actor = networks.EnsembleMLP(K, obs_dim, cfg.hidden, 2 * act_dim).to(self.device)
+        self.critic = networks.EnsembleMLP(2 * K * self.L, obs_dim + act_dim, cfg.hidden).to(self.device)
+        self.target = networks.EnsembleMLP(2 * K * self.L, obs_dim + act_dim, cfg.hidden).to(self.device)
         self.target.requires_grad_(False)
-        self.actor_flat = flatten_parameters(self.actor)
-        self.critic_flat = flatten_parameters(self.critic)
-        self.target_flat = flatten_parameters(self.target).requires_grad_(False)
+        self.actor_flat = networks.flatten_parameters(self.actor)
+        self.critic_flat = networks.flatten_parameters(self.critic)
+        self.target_flat = networks.flatten_parameters(self.target).requires_grad_(False)
         self.actor_grad = torch.zeros_like(self.actor_flat)
         self.critic_grad = torch.zeros_like(self.critic_flat)
-        self._actor_grads = grad_views(self.actor, self.actor_grad)
-        self._critic_grads = grad_views(self.critic, self.critic_grad)
+        self._actor_grads = networks.grad_views(self.actor, self.actor_grad)
+        self._critic_grads = networks.grad_views(self.critic, self.critic_grad)
         self.actor_opt = torch.optim.Adam([self.actor_flat], **_adam_args(first.actor_opt))
         self.critic_opt = torch.optim.Adam([self.critic_flat], **_adam_args(first.critic_opt))
         self.bf16, self._low_buffers = first.bf16, {}
@@ -82,8 +75,8 @@ class PackedSAC(SAC):
         network's parameters ("actor", "critic", "target") or anything laid out like them."""
         sac = self.members[k]
         if what == "actor":  # nn.Linear weight [out, in] + bias [out] -> [K, in, out], [K, 1, out]
-            p = grad_views(self.actor, packed)
-            s = grad_views(sac.actor, single)
+            p = networks.grad_views(self.actor, packed)
+            s = networks.grad_views(sac.actor, single)
             n = len(p) // 2
             for i in range(n):
                 yield p[i][k], s[2 * i].t()
@@ -91,7 +84,7 @@ class PackedSAC(SAC):
             return
         net = self.critic if what == "critic" else self.target
         members = slice(2 * self.L * k, 2 * self.L * (k + 1))
-        for pv, sv in zip(grad_views(net, packed), grad_views(getattr(sac, what), single),
+        for pv, sv in zip(networks.grad_views(net, packed), networks.grad_views(getattr(sac, what), single),
                           strict=True):
             yield pv[members], sv
 
@@ -131,16 +124,17 @@ class PackedSAC(SAC):
         return torch.stack([torch.randn(shape[1:], generator=g, device=self.device)
                             for g in self.streams])
 
-    @torch.no_grad()
+    @no_grad
     def act_all(self, obs: np.ndarray) -> np.ndarray:
         """One stochastic action per seed for obs [K, d] (the policy phase): one forward."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(1)
         raw, _ = self.actor.forward_cached(o)
         mean, log_std = raw.chunk(2, dim=-1)
-        u = mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * self._noise(mean.shape)
+        std = log_std.clamp(networks.LOG_STD_MIN, networks.LOG_STD_MAX).exp()
+        u = mean + std * self._noise(mean.shape)
         return (torch.tanh(u) * self.act_scale + self.act_bias)[:, 0].cpu().numpy()
 
-    @torch.no_grad()
+    @no_grad
     def act_seed(self, k: int, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """Seed k's policy on obs [n, d]; noise from the global RNG (the caller runs inside
         `PackedTrainer.stream(k)`, where the global RNG is seed k's stream)."""
@@ -152,7 +146,8 @@ class PackedSAC(SAC):
                 x = x.relu_()
         mean, log_std = x.chunk(2, dim=-1)
         if not deterministic:
-            mean = mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * torch.randn_like(mean)
+            std = log_std.clamp(networks.LOG_STD_MIN, networks.LOG_STD_MAX).exp()
+            mean = mean + std * torch.randn_like(mean)
         return (torch.tanh(mean) * self.act_scale + self.act_bias).cpu().numpy()
 
 

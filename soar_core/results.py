@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import torch
 
 from soar_core.experts import atomic_write_bytes
+from soar_core.lazy import torch
 
 CURVE, CONFIG, STATUS, LOG = "curve.parquet", "config.json", "status.json", "log.txt"
 REQUIRED_COLUMNS = ("env", "algo", "seed", "step", "det_return")

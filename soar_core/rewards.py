@@ -11,10 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
-from torch.nn import functional as F
 
-from soar_core.networks import RewardNet
+from soar_core.lazy import networks, torch
 
 
 @dataclass
@@ -32,7 +30,7 @@ class LearnedReward:
     def __init__(self, obs_dim: int, act_dim: int, state_only: bool, cfg: RewardConfig,
                  device: torch.device):
         self.state_only = state_only
-        self.net = RewardNet(obs_dim if state_only else obs_dim + act_dim, tuple(cfg.reward_hidden),
+        self.net = networks.RewardNet(obs_dim if state_only else obs_dim + act_dim, tuple(cfg.reward_hidden),
                              cfg.reward_bound).to(device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.reward_lr,
                                     weight_decay=cfg.reward_weight_decay, betas=(0.9, 0.999))
@@ -85,7 +83,7 @@ def train_discriminator(net: torch.nn.Module, opt: torch.optim.Optimizer, expert
     labels = torch.cat([torch.ones(batch, device=dev), torch.zeros(batch, device=dev)])
     for k in range(steps):
         logits = net(torch.cat([expert[ie[k]], agent[ia[k]]]))
-        loss = F.binary_cross_entropy_with_logits(logits, labels)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -15,14 +15,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from soar_core import provenance
 from soar_core.config import CRITIC_REWARDS, LoopConfig, RunConfig
 from soar_core.envs import env_info
 from soar_core.errors import SoarError, UsageError, did_you_mean
 from soar_core.experts import DEFAULT_ROOT, dataset_dir, fingerprint, load_expert
 from soar_core.hyperparams import EnvHyperparams, env_hyperparams
+from soar_core.lazy import torch
 from soar_core.loop import Interrupted, Trainer
 from soar_core.methods import SOAR_CRITICS, parse_algo
 from soar_core.packed import NotPackable, PackedTrainer

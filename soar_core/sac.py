@@ -11,18 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import torch
-from torch.nn import functional as F
-
 from soar_core.buffer import Batch
-from soar_core.networks import (
-    LOG_STD_MAX,
-    LOG_STD_MIN,
-    EnsembleMLP,
-    TanhGaussianActor,
-    flatten_parameters,
-    grad_views,
-)
+from soar_core.lazy import networks, torch
 
 
 @dataclass
@@ -79,19 +69,19 @@ class SAC:
     def __init__(self, obs_dim: int, act_dim: int, low, high, cfg: SACConfig, device: torch.device):
         self.cfg, self.device = cfg, device
         self.L = cfg.critics
-        self.actor = TanhGaussianActor(obs_dim, act_dim, cfg.hidden, low, high).to(device)
-        self.critic = EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
-        self.target = EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
+        self.actor = networks.TanhGaussianActor(obs_dim, act_dim, cfg.hidden, low, high).to(device)
+        self.critic = networks.EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
+        self.target = networks.EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
         self.target.load_state_dict(self.critic.state_dict())
         self.target.requires_grad_(False)
         # each network's parameters live in one flat tensor: one fused Adam step, one lerp
-        self.actor_flat = flatten_parameters(self.actor)
-        self.critic_flat = flatten_parameters(self.critic)
-        self.target_flat = flatten_parameters(self.target).requires_grad_(False)
+        self.actor_flat = networks.flatten_parameters(self.actor)
+        self.critic_flat = networks.flatten_parameters(self.critic)
+        self.target_flat = networks.flatten_parameters(self.target).requires_grad_(False)
         self.actor_grad, self.critic_grad = (torch.zeros_like(self.actor_flat),
                                              torch.zeros_like(self.critic_flat))
-        self._actor_grads = grad_views(self.actor, self.actor_grad)
-        self._critic_grads = grad_views(self.critic, self.critic_grad)
+        self._actor_grads = networks.grad_views(self.actor, self.actor_grad)
+        self._critic_grads = networks.grad_views(self.critic, self.critic_grad)
         fused = device.type in ("cuda", "cpu")
         self.actor_opt = torch.optim.Adam([self.actor_flat], lr=cfg.actor_lr, fused=fused)
         self.critic_opt = torch.optim.Adam([self.critic_flat], lr=cfg.critic_lr, fused=fused)
@@ -101,7 +91,7 @@ class SAC:
         self.act_scale, self.act_bias = self.actor.scale, self.actor.bias
         self._low_buffers: dict[int, tuple[torch.Tensor, list[torch.Tensor]]] = {}
 
-    def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: EnsembleMLP | None = None,
+    def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: networks.EnsembleMLP | None = None,
                 detach: bool = False) -> torch.Tensor:
         """Q of every critic: obs/act [L, B, .] (pair j reads row j) -> [L, 2, B]."""
         x = torch.cat([obs, act], -1).repeat_interleave(2, dim=0)  # [2L, B, d]
@@ -170,7 +160,7 @@ class SAC:
             return None
         if id(flat) not in self._low_buffers:
             buf = torch.empty_like(flat, dtype=torch.bfloat16)
-            self._low_buffers[id(flat)] = (buf, grad_views(module, buf))
+            self._low_buffers[id(flat)] = (buf, networks.grad_views(module, buf))
         buf, views = self._low_buffers[id(flat)]
         buf.copy_(flat.detach())
         return views
@@ -179,12 +169,12 @@ class SAC:
         """`actor.sample` by hand on obs [K, N, d]: action, log-prob, and what backward needs."""
         raw, inputs = self._actor_forward(obs, low)
         mean, log_std_raw = raw.chunk(2, dim=-1)
-        log_std = log_std_raw.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        log_std = log_std_raw.clamp(networks.LOG_STD_MIN, networks.LOG_STD_MAX)
         std = log_std.exp()
         eps = self._noise(mean.shape)
         u = mean + std * eps
         logp = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-        logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
+        logp = logp - (2 * (math.log(2) - u - torch.nn.functional.softplus(-2 * u))).sum(-1)
         t = torch.tanh(u)
         act = t * self.act_scale + self.act_bias
         return act, logp, (inputs, log_std_raw, std, eps, t)
@@ -241,7 +231,7 @@ class SAC:
         # through tanh and the box, plus alpha * d logp: logp's tanh term has d/du = 2 tanh(u)
         du = d_act * self.act_scale * (1 - t * t) + (cfg.alpha / B) * 2 * t
         d_log_std = (du * std * eps - cfg.alpha / B) * (
-            (log_std_raw >= LOG_STD_MIN) & (log_std_raw <= LOG_STD_MAX))
+            (log_std_raw >= networks.LOG_STD_MIN) & (log_std_raw <= networks.LOG_STD_MAX))
         self._actor_backward(inputs, torch.cat([du, d_log_std], -1), self._actor_low)
         adam_step(self.actor_opt, self.actor_flat, self.actor_grad)
         return loss, q_std

@@ -183,6 +183,22 @@ def test_help_and_version_answer_without_importing_torch() -> None:
     assert v.stdout.startswith("soar ")
 
 
+@pytest.mark.parametrize("args", [
+    ["list"], ["list", "--json"],
+    ["run", "--algos", "rkl,rkl+soar,csil+soar,gail,bc", "--envs", "Hopper-v5,Ant-v5", "--seeds",
+     "2", "--set", "sac.kappa=0.5,1", "--dry-run"],
+])
+def test_list_and_dry_run_answer_without_loading_torch(args, tmp_path) -> None:
+    code = ("import sys; from soar_cli.app import main; from soar_core.lazy import is_loaded\n"
+            f"sys.argv = ['soar', *{args!r}, *(['--out', {str(tmp_path)!r}] if 'run' in "
+            f"{args!r} else [])]\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+            "print('LOADED', is_loaded('torch'), is_loaded('soar_core.networks'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "LOADED False False" in out.stdout, out.stdout[-500:]
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--algos", "ml-irl", "--critics", "2"], "none of ml-irl is one (it would be ignored)"),
     (["--algos", "ml-irl", "--clip", "5"], "--clip sets the ensemble of +soar methods"),

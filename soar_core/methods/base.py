@@ -12,12 +12,12 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-import torch
 
 from soar_core.buffer import Batch, ReplayBuffer
 from soar_core.errors import SoarError, did_you_mean
 from soar_core.experts import ExpertData
 from soar_core.hyperparams import env_hyperparams
+from soar_core.lazy import torch
 from soar_core.rewards import LearnedReward, RewardConfig
 from soar_core.rollout import Episodes
 

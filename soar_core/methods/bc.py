@@ -17,10 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
+from soar_core.lazy import networks, no_grad, torch
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.networks import SquashedGaussianPolicy
 from soar_core.rewards import behaviour_clone
 
 
@@ -48,7 +47,7 @@ class BC(Method):
     def __init__(self, ctx: Context, cfg: BCConfig):
         super().__init__(ctx, cfg)
         dev = ctx.device
-        self.policy = SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, tuple(cfg.bc_hidden),
+        self.policy = networks.SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, tuple(cfg.bc_hidden),
                                              ctx.low, ctx.high).to(dev)
         self.expert = (to_tensor(ctx.expert.observations, dev), to_tensor(ctx.expert.actions, dev))
 
@@ -60,7 +59,7 @@ class BC(Method):
         return behaviour_clone(self.policy, opt, *self.expert, cfg.bc_epochs * per_epoch,
                                cfg.bc_batch, self.ctx.rng, cfg.action_eps, drop_last=True)
 
-    @torch.no_grad()
+    @no_grad
     def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         o = torch.as_tensor(np.asarray(obs, np.float32), device=self.ctx.device)
         return self.policy.act(o, deterministic).cpu().numpy()

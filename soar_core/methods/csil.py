@@ -32,11 +32,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from soar_core.errors import UsageError
+from soar_core.lazy import networks, torch
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.networks import GaussianPolicy, SquashedGaussianPolicy
 from soar_core.rewards import behaviour_clone
 
 PRIORS = ("gaussian", "squashed")
@@ -77,8 +76,11 @@ class CSIL(Method):
         if cfg.prior not in PRIORS:
             raise UsageError(f"csil: prior must be one of {', '.join(PRIORS)}, got '{cfg.prior}'")
         hidden = tuple(cfg.reward_hidden)
-        self.q = (GaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden) if cfg.prior == "gaussian" else
-                  SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden, ctx.low, ctx.high)).to(dev)
+        if cfg.prior == "gaussian":
+            q = networks.GaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden)
+        else:
+            q = networks.SquashedGaussianPolicy(ctx.obs_dim, ctx.act_dim, hidden, ctx.low, ctx.high)
+        self.q = q.to(dev)
         self.log_p = -float(np.log(np.asarray(ctx.high, np.float64)
                                    - np.asarray(ctx.low, np.float64)).sum())
         self.expert = (to_tensor(ctx.expert.observations, dev), to_tensor(ctx.expert.actions, dev))

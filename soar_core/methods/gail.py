@@ -25,12 +25,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-from torch.nn import functional as F
-
 from soar_core.errors import UsageError
+from soar_core.lazy import networks, torch
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.networks import ClampedMLP
 from soar_core.rewards import train_discriminator
 from soar_core.rollout import Episodes
 
@@ -64,7 +61,7 @@ class GAIL(Method):
             raise UsageError(f"gail: reward_form must be one of {', '.join(REWARD_FORMS)}, "
                              f"got '{cfg.reward_form}'")
         dev = ctx.device
-        self.disc = ClampedMLP(ctx.obs_dim + ctx.act_dim, tuple(cfg.disc_hidden),
+        self.disc = networks.ClampedMLP(ctx.obs_dim + ctx.act_dim, tuple(cfg.disc_hidden),
                                cfg.disc_logit_bound).to(dev)
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
                                          weight_decay=cfg.disc_weight_decay)
@@ -75,7 +72,7 @@ class GAIL(Method):
         return self.disc(torch.cat([obs, act], -1))
 
     def from_logit(self, d: torch.Tensor) -> torch.Tensor:
-        return F.softplus(d) if self.cfg.reward_form == "softplus" else d
+        return torch.nn.functional.softplus(d) if self.cfg.reward_form == "softplus" else d
 
     def reward(self, obs, act, next_obs):
         return self.from_logit(self.logit(obs, act))

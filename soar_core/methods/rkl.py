@@ -19,10 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
-
+from soar_core.lazy import networks, torch
 from soar_core.methods.base import Context, RewardNetMethod, to_tensor
-from soar_core.networks import ResidualTanhDiscriminator
 from soar_core.rewards import RewardConfig, train_discriminator
 from soar_core.rollout import Episodes
 
@@ -70,7 +68,7 @@ class RKL(RewardNetMethod):
     def __init__(self, ctx: Context, cfg: RKLConfig):
         super().__init__(ctx, cfg)
         dev = ctx.device
-        self.disc = ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, cfg.disc_blocks,
+        self.disc = networks.ResidualTanhDiscriminator(ctx.obs_dim, cfg.disc_hidden, cfg.disc_blocks,
                                               cfg.disc_logit_bound).to(dev)
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.disc_lr,
                                          weight_decay=cfg.disc_weight_decay)

@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.lazy import torch
 from soar_core.methods.base import Context, Method, to_tensor
 
 
