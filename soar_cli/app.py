@@ -666,9 +666,16 @@ def list_(
              "hyperparams": dataclasses.asdict(env_hyperparams(i.env_id))}
             for i in ENVIRONMENTS.values()]
     experts = expert_entries(expert_dir)
+    from soar_core.tabular import ENV_ID, TabularConfig
+
+    tab = TabularConfig()
+    tabular = {"algorithms": ["tabular", "tabular+soar"], "env": ENV_ID,
+               "defaults": dataclasses.asdict(tab),
+               "soar": f"L >= 2 count-based critics, {tab.optimism} optimism (beta {tab.beta:g}); "
+                       f"--optimism mean-std|min"}
     if as_json:
         print(json.dumps({"algorithms": algorithm_names() + ["tabular", "tabular+soar"],
-                          "methods": methods,
+                          "methods": methods, "tabular": tabular,
                           "environments": list(ENVIRONMENTS) + list(TABULAR_ENVS),
                           "environment_info": envs, "experts": experts,
                           "references": reference_info()}, default=str))
@@ -685,12 +692,14 @@ def list_(
                   (presets or f"{m['default_sigma']:g}") if m["soar"] else "-",
                   "|".join(m["critic_rewards"]),
                   m["description"])
+    t.add_row("tabular", "tabular costs", "tabular+soar", tabular["soar"], "-",
+              f"the paper's provable algorithm (Alg. 2-4) on {ENV_ID} only")
     out.print(t)
     out.print("--critic-reward env trains the critics on the stored env reward, as the paper's "
               "public code does (default: learned). SQIL, GAIL and BC are unaffected: "
               "learned only. BC: the public script's budget, 10,000 epochs of batches of 1000.")
     t = Table(title="environments")
-    for col in ("id", "obs", "act", "T", "default steps", "expert data"):
+    for col in ("id", "obs", "act", "T", "default steps", "expert steps", "expert data"):
         t.add_column(col)
     have = {e["env"]: e for e in experts}
     for e in envs:
@@ -705,7 +714,9 @@ def list_(
             if x["problem"]:
                 data += f" [red]{x['problem']}[/red]"
         t.add_row(e["id"], str(e["obs_dim"]), str(e["act_dim"]), str(e["horizon"]),
-                  f"{e['default_steps']:,}", data)
+                  f"{e['default_steps']:,}", f"{e['expert_steps']:,}", data)
+    t.add_row(ENV_ID, "2 states", str(tab.n_actions), "-",
+              f"{tab.iterations} iterations", "-", "built in (the expert is computed)")
     out.print(t)
 
 

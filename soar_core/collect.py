@@ -217,6 +217,9 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "train_config_id": cfg.run_id(),
         "train_final_eval_return": last.get("det_return"),
         "horizon": cfg.loop.horizon, "seed": seed, "versions": versions(),
+        # a demonstration that falls before T teaches falling: gates check every episode is full
+        "min_episode_length": int(det.episode_lengths.min()),
+        "episodes_full_length": int((det.episode_lengths == cfg.loop.horizon).sum()),
         "train_wall_time_s": last.get("wall_time_s"),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

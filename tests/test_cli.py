@@ -59,7 +59,10 @@ def test_dry_run_counts_the_grid():
     assert "30 jobs" in res.output  # 2 envs x 3 seeds x (1 + 2 L x 2 sigma)
 
 
-def test_list_json():
+def test_list_json(monkeypatch):
+    from soar_cli import app as cli
+
+    monkeypatch.setattr(cli.out, "width", 250)
     res = soar("list", "--json")
     assert res.exit_code == 0
     d = json.loads(res.output)
@@ -70,6 +73,13 @@ def test_list_json():
     assert methods["ml-irl"]["defaults"]["reward_lr"] == 1e-4 and methods["ml-irl"]["state_only"]
     assert methods["ml-irl-sa"]["state_only"] is False and methods["bc"]["soar"] is False
     assert methods["opt-ail"]["sac_overrides"] == {"q_penalty": 1e-3}
+    assert methods["rkl"]["sigma_presets"]["Ant-v5"] == 0.8  # every sigma preset is listed
+    assert methods["rkl"]["per_env"]["Ant-v5"]["disc_blocks"] == 5
+    assert d["tabular"]["env"] == "tabular-hard" and d["tabular"]["defaults"]["beta"] == 1e-3
+    hop = next(e for e in d["environment_info"] if e["id"] == "Hopper-v5")
+    assert hop["default_steps"] == hop["expert_steps"] == 1_000_000
+    table = soar("list").output
+    assert "tabular+soar" in table and "tabular-hard" in table and "Humanoid 100" in table
 
 
 @pytest.mark.parametrize("args,code,needle", [
