@@ -893,6 +893,13 @@ def show(run_dir: Annotated[Path, typer.Argument(help="a run's folder")]) -> Non
     cfg = read_json_object(run_dir / CONFIG)
     if cfg is None:
         raise SoarError(f"{run_dir} is not a run folder (no readable {CONFIG})")
+    if "sac" in cfg:  # a deep run: today's names (a folder made before a rename spells the old)
+        from soar_core.config import RunConfig
+
+        try:
+            cfg = RunConfig.from_dict(cfg).to_dict()
+        except (TypeError, KeyError, ValueError):
+            pass  # a config of another soar version: shown as written
     t = Table(title=f"{run_dir.name}", show_header=True)
     t.add_column("key")
     t.add_column("value")

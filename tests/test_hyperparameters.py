@@ -142,6 +142,11 @@ def test_every_run_folder_records_its_provenance_and_the_report_uses_its_scores(
     show = soar("show", str(job.run_dir))
     assert show.exit_code == 0 and "sac.kappa" in show.output and "method.reward_lr" in show.output
     assert "soar run --the-command" in show.output
+    old = json.loads((job.run_dir / "config.json").read_text())  # as written before the renames
+    old["sac"]["clip"] = old["sac"].pop("sigma")
+    (job.run_dir / "config.json").write_text(json.dumps(old))
+    show = soar("show", str(job.run_dir))
+    assert "sac.sigma" in show.output and "sac.clip" not in show.output
 
 
 # ------------------------------------------------------- expert data from anywhere, defaults
