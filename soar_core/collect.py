@@ -35,6 +35,7 @@ from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.lazy import torch
 from soar_core.loop import CHECKPOINT, Trainer
+from soar_core.reference import PAPER_EXPERT_RETURNS
 from soar_core.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
@@ -221,6 +222,7 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "min_episode_length": int(det.episode_lengths.min()),
         "episodes_full_length": int((det.episode_lengths == cfg.loop.horizon).sum()),
         "train_wall_time_s": last.get("wall_time_s"),
+        "paper_expert_return": PAPER_EXPERT_RETURNS.get(env_id),  # its 64-episode det return
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     data = ExpertData(det.observations, det.actions, det.next_observations, det.rewards,

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from soar_core.hyperparams import env_hyperparams
+
 PAPER_DIR = Path(__file__).resolve().parent / "data" / "paper_curves"
 PAPER_TABLE = PAPER_DIR / "paper_curves.parquet"
 STEP_SHIFT = 5000  # the paper's step p is soar's step p + 5000
@@ -27,9 +29,8 @@ COLUMNS = ("env", "algo", "base_algo", "soar", "critics", "clip", "experts", "se
 # normaliser of the paper's own figures when its curves are reported alone.
 PAPER_EXPERT_RETURNS = {"Hopper-v5": 3500.9, "Walker2d-v5": 5580.4, "Ant-v5": 4061.4,
                         "Humanoid-v5": 5237.5, "HalfCheetah-v5": 13030.4}
-# the paper's plot caps (algorithms.md section 5), on soar's step axis
-PLOT_CAPS = {"Hopper-v5": 1_000_000, "Walker2d-v5": 1_500_000, "Ant-v5": 1_200_000,
-             "Humanoid-v5": 1_000_000, "HalfCheetah-v5": 1_500_000}
+# the paper's plot caps (algorithms.md section 5), on soar's step axis: soar's default budgets
+PLOT_CAPS = {env: env_hyperparams(env).steps for env in PAPER_EXPERT_RETURNS}
 # sigma of the paper's main figures (its README), used when ours is a preset that differs
 MAIN_GRID_CLIP = {("ml-irl", "Hopper-v5"): 50, ("ml-irl", "Walker2d-v5"): 0.5,
                   ("ml-irl", "Ant-v5"): 10, ("ml-irl", "Humanoid-v5"): 5,
