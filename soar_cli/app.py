@@ -493,8 +493,10 @@ def collect_experts(
         out.print(f"{e}: {data.episodes} episodes ({data.steps:,} steps), expert "
                   f"{num(m.get('expert_return'))} ({src}; stochastic "
                   f"{num(m.get('expert_stochastic_return'))}), random "
-                  f"{num(m.get('random_return'))} -> {dataset_dir(e, out_dir)}", highlight=False,
-                  soft_wrap=True)
+                  f"{num(m.get('random_return'))}"
+                  + (f", the paper's expert {m['paper_expert_return']:.1f}"
+                     if m.get("paper_expert_return") else "")
+                  + f" -> {dataset_dir(e, out_dir)}", highlight=False, soft_wrap=True)
         for w in meta_warnings(m):
             err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
         if export_minari is not None:

@@ -313,6 +313,11 @@ def meta_warnings(meta: dict[str, Any] | None) -> list[str]:
     if e is not None and r is not None and e < r:
         out.append(f"{env}: the expert's return {e:.1f} is below the random policy's {r:.1f}; "
                    f"the demonstrations are probably not expert data")
+    shortest, horizon = meta.get("min_episode_length"), meta.get("horizon")
+    if shortest is not None and horizon and shortest < horizon:
+        full = meta.get("episodes_full_length", "?")
+        out.append(f"{env}: only {full} of {meta.get('episodes', '?')} demonstrations run the full "
+                   f"{horizon} steps (the shortest {shortest}): the expert sometimes falls")
     return out
 
 

@@ -116,6 +116,11 @@ def test_meta_warnings(tmp_path):
     assert any("unknown" in x for x in meta_warnings({"env": "E", "expert_return": None,
                                                        "random_return": 1.0}))
     assert expert_warnings(PENDULUM, tmp_path) == []  # no data: nothing to warn about
+    ok = {"env": "E", "expert_return": 10.0, "random_return": 1.0, "horizon": 1000,
+          "episodes": 64}
+    assert meta_warnings({**ok, "min_episode_length": 1000, "episodes_full_length": 64}) == []
+    (w,) = meta_warnings({**ok, "min_episode_length": 412, "episodes_full_length": 61})
+    assert "only 61 of 64 demonstrations run the full 1000 steps (the shortest 412)" in w
 
 
 # ---------------------------------------------------------------------- plain npz import
