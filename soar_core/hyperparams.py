@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from soar_core.envs import env_info
+from soar_core.errors import UsageError, did_you_mean
 
 # uniform-random episodes (x T steps) before an expert's SAC updates start (algorithms.md sec. 5)
 EXPERT_RANDOM_EPISODES = 10
@@ -60,5 +60,9 @@ ENV_HYPERPARAMS: dict[str, EnvHyperparams] = {
 
 
 def env_hyperparams(env_id: str) -> EnvHyperparams:
-    """The env's entry; an unknown env is the one-line error of `envs.env_info`."""
-    return ENV_HYPERPARAMS[env_info(env_id).env_id]
+    """The env's entry (no simulator import: the report code reads budgets from here too)."""
+    try:
+        return ENV_HYPERPARAMS[env_id]
+    except KeyError:
+        raise UsageError(f"unknown environment '{env_id}'"
+                         f"{did_you_mean(env_id, list(ENV_HYPERPARAMS))}") from None

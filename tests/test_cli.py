@@ -62,7 +62,7 @@ def test_dry_run_counts_the_grid():
 def test_list_json(monkeypatch):
     from soar_cli import app as cli
 
-    monkeypatch.setattr(cli.out, "width", 250)
+    monkeypatch.setattr(cli.out, "_width", 250)  # restored to None (auto), not to 80
     res = soar("list", "--json")
     assert res.exit_code == 0
     d = json.loads(res.output)

@@ -75,7 +75,7 @@ def test_set_values_are_typed_and_land_in_the_config() -> None:
 def test_set_is_a_grid_axis_and_the_dry_run_shows_what_differs(tmp_path, monkeypatch) -> None:
     from soar_cli import app as cli
 
-    monkeypatch.setattr(cli.out, "width", 300)
+    monkeypatch.setattr(cli.out, "_width", 300)  # restored to None (auto), not to 80
     jobs = expand_grid(["ml-irl+soar"], ["Hopper-v5"], [0], 10_000, [16], None, None, tmp_path,
                        expert_root=EXPERTS, sets=parse_set(["sac.kappa=0.5,1,2"]))
     assert [j.cfg.sac.kappa for j in jobs] == [0.5, 1.0, 2.0]
