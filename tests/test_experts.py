@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import ROOT
 from typer.testing import CliRunner
 
 import soar_core.collect as collect
@@ -407,3 +408,25 @@ def test_new_datasets_are_compact_and_load_back_the_same(tmp_path) -> None:
     save_expert(broken, PENDULUM, tmp_path / "b")  # pairs that do not chain are kept whole
     with np.load(tmp_path / "b" / PENDULUM / "demos.npz") as z:
         assert "next_observations" in z.files
+
+
+# ----------------------------------------------------------------- the shipped datasets
+# What a shipped paper-env dataset must reach (deterministic return over its episodes); the
+# paper's experts: Hopper 3500.9, Walker2d 5580.4, Ant 4061.4, HalfCheetah 13030.4, Humanoid 5237.5
+SHIP_GATES = {"Hopper-v5": 3000.0, "Walker2d-v5": 4500.0, "Ant-v5": 3500.0,
+              "HalfCheetah-v5": 9000.0, "Humanoid-v5": 4500.0}
+SHIPPED = sorted(p.parent.name for p in (ROOT / "expert_data").glob("*/demos.npz"))
+
+
+@pytest.mark.parametrize("env", SHIPPED)
+def test_every_shipped_dataset_loads_and_passes_its_gate(env) -> None:
+    data = load_expert(env, ROOT / "expert_data")
+    meta = data.meta
+    assert set(META_FIELDS) <= set(meta), sorted(set(META_FIELDS) - set(meta))
+    assert data.episodes >= 16 and meta["episodes"] == data.episodes
+    assert meta["expert_return"] > meta["random_return"]
+    assert np.isclose(data.returns.mean(), meta["expert_return"], rtol=1e-4)
+    if env in SHIP_GATES:
+        assert meta["expert_return"] >= SHIP_GATES[env]
+        assert (data.episode_lengths == 1000).all()  # no shipped demonstration falls
+        assert data.observations.dtype == np.float32  # stored compactly
