@@ -888,10 +888,23 @@ def logs(run_dir: Annotated[Path, typer.Argument(help="a run's folder")],
 # --------------------------------------------------------------------------------- show
 @app.command()
 @one_line_errors
-def show(run_dir: Annotated[Path, typer.Argument(help="a run's folder")]) -> None:
-    """A run's whole resolved configuration (the keys `--set` takes), its state and provenance."""
+def show(
+    run_dir: Annotated[Path | None, typer.Argument(help="a run's folder")] = None,
+    algo: Annotated[str | None, typer.Option(help="instead of a run: a method's preset ...")] = None,
+    env: Annotated[str | None, typer.Option(help="... on this env")] = None,
+) -> None:
+    """A run's whole resolved configuration (the keys `--set` takes), its state and provenance;
+    or, with --algo and --env, the preset a new run would start from and where each value is
+    declared."""
     from soar_core.results import CONFIG, read_json_object, read_status
 
+    if run_dir is None:
+        if not (algo and env):
+            raise UsageError("soar show RUN_DIR, or soar show --algo ALGO --env ENV")
+        _show_preset(algo, env)
+        return
+    if algo or env:
+        raise UsageError("--algo/--env show a preset: give them without RUN_DIR")
     cfg = read_json_object(run_dir / CONFIG)
     if cfg is None:
         raise SoarError(f"{run_dir} is not a run folder (no readable {CONFIG})")
@@ -933,6 +946,26 @@ def show(run_dir: Annotated[Path, typer.Argument(help="a run's folder")]) -> Non
             out.print(f"expert data: {e.get('path')} (sha256 {e.get('sha256_12')}, expert "
                       f"{e.get('expert_return')}, random {e.get('random_return')})",
                       highlight=False, soft_wrap=True)
+
+
+def _show_preset(algo: str, env: str) -> None:
+    """The resolved preset of `algo` on `env`, each value with the table it comes from."""
+    from soar_core.envs import env_info
+    from soar_core.overrides import _flatten, sources
+    from soar_core.runs import resolve
+
+    env_info(env)  # an unknown env: its one-line error, with the known ones
+    cfg = resolve(algo, env, 0, expert_root=Path("/nonexistent"))  # no data read: a preset
+    where = sources(cfg)
+    flat = _flatten({k: v for k, v in cfg.to_dict().items() if k in ("sac", "loop", "method")})
+    t = Table(title=f"{cfg.algo} on {env}: the preset (`--set KEY=...` overrides)")
+    for col in ("key", "value", "declared in"):
+        t.add_column(col)
+    for key, value in flat.items():
+        t.add_row(key, _show(value), where[key])
+    out.print(t)
+    out.print(f"steps {cfg.steps:,} ({env} table, hyperparams.py); experts {cfg.experts}; "
+              f"critics train on the {cfg.critic_reward} reward", highlight=False)
 
 
 def _version(value: bool) -> None:

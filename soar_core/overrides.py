@@ -137,3 +137,35 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
     return out
+
+
+def sources(cfg: RunConfig) -> dict[str, str]:
+    """Where each dotted value of a resolved (not overridden) config comes from, in the order
+    `runs.resolve` applies them: the dataclass default, the env's table, the method's table."""
+    from soar_core.hyperparams import env_hyperparams
+    from soar_core.methods import SOAR_CRITICS
+
+    method = parse_algo(cfg.algo).method
+    table = env_hyperparams(cfg.env)
+    own = method.per_env.get(cfg.env, {})
+    out: dict[str, str] = {}
+    for key in _flatten({"sac": cfg.to_dict()["sac"], "loop": cfg.to_dict()["loop"],
+                         "method": cfg.method}):
+        section, name = key.split(".", 1)
+        where = {"sac": "SACConfig default", "loop": "LoopConfig default",
+                 "method": f"{method.Config.__name__} default"}[section]
+        if section == "loop" and name == "horizon":
+            where = "the env's T (envs.py)"
+        if name in getattr(table, section):
+            where = f"{cfg.env} table (hyperparams.py)"
+        if section == "sac" and name in method.sac_overrides:
+            where = f"{method.name}.sac_overrides"
+        if section == "method" and name in own:
+            where = f"{method.name}.per_env[{cfg.env}]"
+        if cfg.soar and key == "sac.critics" and cfg.sac.critics == SOAR_CRITICS:
+            where = f"+soar: L = {SOAR_CRITICS}"
+        if cfg.soar and key == "sac.sigma":
+            where = (f"{method.name}.per_env[{cfg.env}]" if "sigma" in own
+                     else f"{method.name}.default_sigma")
+        out[key] = where
+    return out

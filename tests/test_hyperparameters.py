@@ -189,7 +189,7 @@ def test_help_and_version_answer_without_importing_torch() -> None:
 
 
 @pytest.mark.parametrize("args", [
-    ["list"], ["list", "--json"],
+    ["list"], ["list", "--json"], ["show", "--algo", "rkl+soar", "--env", "Ant-v5"],
     ["run", "--algos", "rkl,rkl+soar,csil+soar,gail,bc", "--envs", "Hopper-v5,Ant-v5", "--seeds",
      "2", "--set", "sac.kappa=0.5,1", "--dry-run"],
 ])
@@ -362,6 +362,31 @@ def test_renamed_fields_keep_run_ids_and_old_configs_load() -> None:
     deeper = apply(cfg, {"method.disc_blocks": "3"})  # a real change is a new run
     assert deeper.run_id() != cfg.run_id()
     assert RunConfig.from_dict(deeper.to_dict()).method["disc_blocks"] == 3
+
+
+def test_show_a_preset_names_where_each_value_is_declared(monkeypatch) -> None:
+    from soar_cli import app as cli
+    from soar_core.overrides import sources
+
+    where = sources(resolve("rkl+soar", "Ant-v5", 0, 1000, expert_root=EXPERTS))
+    assert where["sac.sigma"] == where["method.disc_blocks"] == "rkl.per_env[Ant-v5]"
+    assert where["method.reward_hidden"] == "Ant-v5 table (hyperparams.py)"
+    assert where["sac.kappa"] == "SACConfig default" and where["sac.critics"] == "+soar: L = 4"
+    assert where["method.disc_steps"] == "RKLConfig default"
+    pend = sources(resolve("opt-ail", "Pendulum-v1", 0, 1000, expert_root=EXPERTS))
+    assert pend["loop.iteration_steps"] == pend["method.reward_lr"] == (
+        "Pendulum-v1 table (hyperparams.py)")
+    assert pend["sac.q_penalty"] == "opt-ail.sac_overrides"
+    assert sources(resolve("gail+soar", "Hopper-v5", 0, 1000))["sac.sigma"] == (
+        "gail.default_sigma")
+    monkeypatch.setattr(cli.out, "_width", 200)  # restored to None (auto), not to 80
+    res = soar("show", "--algo", "csil+soar", "--env", "Humanoid-v5")
+    assert res.exit_code == 0 and "csil.per_env[Humanoid-v5]" in res.output, res.output
+    for args, needle in ((["show"], "soar show RUN_DIR, or soar show --algo"),
+                         (["show", "--algo", "rkl", "--env", "Hoper-v5"], "did you mean"),
+                         (["show", "x", "--algo", "rkl", "--env", "Hopper-v5"], "without RUN_DIR")):
+        bad = soar(*args)
+        assert bad.exit_code == 2 and needle in bad.output, bad.output
 
 
 @pytest.mark.parametrize("item, needle", [
