@@ -24,7 +24,10 @@ from soar_core.paths import default_expert_root
 DEFAULT_ROOT = default_expert_root()
 PAPER_MAIN_ENVS = ("Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5")  # its main figure
 PAPER_EXPERT_ENVS = (*PAPER_MAIN_ENVS, "HalfCheetah-v5")  # every env it trained an expert for
-EXPERT_STEPS_PER_S = 150  # SAC training steps a second on one core here (bench: 1M in ~1.9 h)
+# SAC training steps a second of an expert training on one core of this 2-core machine (measured:
+# the updates, their env steps and evaluations), for the rough time `collect-experts` announces
+EXPERT_STEPS_PER_S = {"Hopper-v5": 220, "Walker2d-v5": 210, "HalfCheetah-v5": 240, "Ant-v5": 190,
+                      "Humanoid-v5": 150}
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="soar: run, sweep and report optimistic imitation learning (IL-SOAR).")
@@ -531,7 +534,8 @@ def collect_experts(
             out.print(f"every paper expert is in {out_dir} "
                       f"({', '.join(PAPER_EXPERT_ENVS)}); --force re-collects them")
             return
-        hours = sum(steps or expert_steps(e) for e in todo) / EXPERT_STEPS_PER_S / 3600
+        hours = sum((steps or expert_steps(e)) / EXPERT_STEPS_PER_S.get(e, 150)
+                    for e in todo) / 3600
         err.print(f"--envs not given: training the paper's missing experts one after the "
                   f"other: {', '.join(f'{e} ({(steps or expert_steps(e)):,} steps)' for e in todo)}"
                   f"; roughly {hours:.0f} h on one core of this kind of CPU (a re-run resumes)",

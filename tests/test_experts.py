@@ -430,3 +430,27 @@ def test_every_shipped_dataset_loads_and_passes_its_gate(env) -> None:
         assert meta["expert_return"] >= SHIP_GATES[env]
         assert (data.episode_lengths == 1000).all()  # no shipped demonstration falls
         assert data.observations.dtype == np.float32  # stored compactly
+
+
+def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_path,
+                                                                        monkeypatch) -> None:
+    trained: list[tuple[str, int]] = []
+
+    def fake_collect(env, steps, *args, **kwargs):
+        trained.append((env, steps))
+        raise SoarError(f"stop after planning {env}")  # no training in a test
+
+    monkeypatch.setattr(collect, "collect_expert", fake_collect)
+    (tmp_path / "Hopper-v5").mkdir()
+    (tmp_path / "Hopper-v5" / "demos.npz").write_bytes(b"")  # present: not retrained
+    res = soar("collect-experts", "--out", str(tmp_path))
+    assert res.exit_code == 1 and trained == [("Walker2d-v5", None)], res.output
+    assert "training the paper's missing experts one after the other: Walker2d-v5 (3,000,000 " \
+           "steps), Ant-v5" in " ".join(res.output.split())
+    assert "Hopper-v5 (" not in res.output and "roughly 17 h" in res.output, res.output
+    for env in ("Walker2d-v5", "Ant-v5", "HalfCheetah-v5", "Humanoid-v5"):
+        (tmp_path / env).mkdir()
+        (tmp_path / env / "demos.npz").write_bytes(b"")
+    res = soar("collect-experts", "--out", str(tmp_path))
+    assert res.exit_code == 0 and "every paper expert is in" in res.output
+    assert len(trained) == 1
