@@ -451,6 +451,10 @@ def collect_experts(
     from_checkpoint: Annotated[bool, typer.Option(
         help="stop early: demonstrations from the latest checkpoint of an unfinished training "
              "(the metadata records the steps actually trained)")] = False,
+    until: Annotated[float | None, typer.Option(
+        help="stop early at a gate: once the --episodes demonstrations of a checkpoint reach "
+             "this mean return, every one the full T steps, they are saved and training stops "
+             "(resumable)")] = None,
     import_paths: Annotated[list[Path] | None, typer.Option(
         "--import", help="import instead of training: the paper's folder with states.pt and "
                          "actions.pt (or the two files), a Minari dataset, or a .npz")] = None,
@@ -487,6 +491,11 @@ def collect_experts(
                           qos, sbatch)
     if time_min is not None and backend != "slurm":
         raise UsageError("--time-min: only with --backend slurm (local training has no limit)")
+    finite(until, "until")
+    if until is not None and (from_checkpoint or import_paths or from_run or backend == "slurm"):
+        raise UsageError("--until stops a local training at a gate: not with --from-checkpoint, "
+                         "--import, --from-run or --backend slurm")
+
     def num(x) -> str:
         return "?" if x is None else f"{x:.1f}"
 
@@ -590,7 +599,7 @@ def collect_experts(
         progress = RichProgress(err)
         try:
             data = collect_expert(e, steps, episodes or 64, seed, out_dir, force, progress,
-                                  from_checkpoint=from_checkpoint)
+                                  from_checkpoint=from_checkpoint, until=until)
         finally:
             progress.close()
         finish(e, data)

@@ -21,6 +21,7 @@ import os
 import platform
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -133,8 +134,14 @@ def _check_training_dir(work: Path, cfg: RunConfig) -> None:
                                           indent=2, default=str))
 
 
-def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None) -> Trainer:
-    """Train (or resume, or reuse a finished training of) `cfg` in `work`."""
+class GateReached(Exception):
+    """Raised from a training's iteration callback: its demonstrations pass `--until`."""
+
+
+def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None,
+                 on_iteration: Callable[[Trainer, dict[str, Any]], None] | None = None) -> Trainer:
+    """Train (or resume, or reuse a finished training of) `cfg` in `work`. `on_iteration` may
+    end the training early by raising `GateReached` (after a checkpoint: it can resume)."""
     progress = progress or Progress()
     _check_training_dir(work, cfg)
     try:
@@ -154,8 +161,17 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None) -
     # a status like a run's, so `soar status OUT/ENV` shows the training as running
     info = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
     write_status(work, "running", **info)
+    def each(row: dict[str, Any]) -> None:
+        progress.iteration(row)
+        if on_iteration is not None:
+            on_iteration(trainer, row)
+
     try:
-        trainer.run(progress.iteration)
+        trainer.run(each)
+    except GateReached as e:
+        write_status(work, "pending", stopped=f"{e}; the same command without --until resumes",
+                     **info)
+        return trainer
     except BaseException as e:
         write_status(work, "pending" if isinstance(e, KeyboardInterrupt) else "failed",
                      error=f"{type(e).__name__}: {e}"[:300], **info)
@@ -171,12 +187,16 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
                    root: Path = DEFAULT_ROOT, force: bool = False,
                    progress: Progress | None = None,
                    loop: dict[str, Any] | None = None,
-                   from_checkpoint: bool = False) -> ExpertData:
+                   from_checkpoint: bool = False, until: float | None = None) -> ExpertData:
     """Train SAC on env_id's reward, roll out `episodes` mean-action demonstrations, save them.
 
     Training checkpoints under `<root>/<env>/training/`, so an interrupted collection resumes.
     `from_checkpoint` stops early instead: the demonstrations come from the latest checkpoint
     of an unfinished training, and the metadata records the steps it had actually trained.
+    `until` stops early once the demonstrations pass a gate: whenever an iteration's evaluation
+    comes within 5% of `until`, the `episodes` mean-action episodes are rolled out (the training's
+    random streams untouched) and, if their mean return reaches `until` with every episode
+    running the full T steps, the training checkpoints and stops there, and those are saved.
     """
     progress = progress or Progress()
     out = dataset_dir(env_id, root)
@@ -193,7 +213,8 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         if not trainer.rows:
             raise SoarError(f"no training checkpoint of this configuration in {out / TRAIN_DIR}")
     else:
-        trainer = train_expert(cfg, out / TRAIN_DIR, progress)
+        gate = None if until is None else _gate(until, episodes, seed, progress)
+        trainer = train_expert(cfg, out / TRAIN_DIR, progress, gate)
     n = episodes
     trainer.envs += [make_env(env_id) for _ in range(max(0, n - len(trainer.envs)))]
     rng = np.random.default_rng(seed + 12345)
@@ -214,6 +235,9 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "source": "soar collect-experts: SAC (one critic pair) on the true reward, mean-action "
                   "rollouts",
         "train_steps": int(last.get("step", cfg.steps)), "train_steps_planned": cfg.steps,
+        # the gate the training stopped at (None: it ran its budget, or stopped otherwise)
+        "train_until": until if until is not None and not from_checkpoint
+        and int(last.get("step", cfg.steps)) < cfg.steps else None,
         "train_random_steps": cfg.loop.start_steps, "train_updates_after": cfg.loop.update_after,
         "train_config_id": cfg.run_id(),
         "train_final_eval_return": last.get("det_return"),
@@ -229,6 +253,27 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
                       det.terminated, det.episode_lengths, meta)
     save_expert(data, env_id, root)
     return data
+
+
+def _gate(until: float, episodes: int, seed: int,
+          progress: Progress) -> Callable[[Trainer, dict[str, Any]], None]:
+    """The `until` check of `collect_expert`: the same rollouts it saves (same env seeds)."""
+
+    def check(trainer: Trainer, row: dict[str, Any]) -> None:
+        if row["det_return"] < until - 0.05 * abs(until):
+            return
+        trainer.envs += [make_env(trainer.cfg.env)
+                         for _ in range(max(0, episodes - len(trainer.envs)))]
+        det = trainer.episodes(episodes, True, np.random.default_rng(seed + 12345))
+        ret, full = float(det.returns.mean()), int((det.episode_lengths ==
+                                                    trainer.cfg.loop.horizon).sum())
+        progress.phase(f"--until {until:g}: {episodes} demonstrations at step {row['step']:,} "
+                       f"return {ret:.1f}, {full} of {episodes} full length")
+        if ret >= until and full == episodes:
+            trainer.checkpoint(trainer.wall())
+            raise GateReached(f"--until {until:g} reached at step {row['step']:,} ({ret:.1f})")
+
+    return check
 
 
 class RichProgress(Progress):

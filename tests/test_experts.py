@@ -389,6 +389,37 @@ def test_collect_from_checkpoint_stops_early_and_says_so(tmp_path, fast_random):
     assert (tmp_path / PENDULUM / "training" / "checkpoint.pt").is_file()
 
 
+def test_collect_until_stops_at_the_gate_untouched_and_resumable(tmp_path, fast_random) -> None:
+    import pandas as pd
+
+    loop = {"checkpoint_every": 1, "iteration_steps": 300, "start_steps": 200, "update_after": 200}
+    plain = collect.collect_expert(PENDULUM, 900, 2, root=tmp_path / "plain", loop=loop)
+    assert plain.meta["train_until"] is None
+    gated = collect.collect_expert(PENDULUM, 900, 2, root=tmp_path / "gated", loop=loop,
+                                   until=-1e9)  # any demonstrations pass
+    assert gated.meta["train_steps"] == 300 and gated.meta["train_until"] == -1e9
+    work = tmp_path / "gated" / PENDULUM / "training"
+    assert (work / "checkpoint.pt").is_file() and not (work / "final.pt").exists()
+    assert "pending" in soar("status", str(tmp_path / "gated" / PENDULUM)).output
+    resumed = collect.collect_expert(PENDULUM, 900, 2, root=tmp_path / "gated", loop=loop,
+                                     force=True)
+    assert resumed.meta["train_steps"] == 900 and resumed.meta["train_until"] is None
+    # the gate's rollouts drew nothing from the training's random streams: the same curve
+    cols = ["step", "det_return", "sto_return", "critic_loss"]
+    a = pd.read_parquet(tmp_path / "plain" / PENDULUM / "training" / "curve.parquet")[cols]
+    b = pd.read_parquet(work / "curve.parquet")[cols]
+    pd.testing.assert_frame_equal(a, b)
+    np.testing.assert_array_equal(plain.actions, resumed.actions)
+
+
+def test_collect_until_is_refused_where_it_cannot_apply(tmp_path) -> None:
+    res = soar("collect-experts", "--envs", PENDULUM, "--until", "100", "--from-checkpoint",
+               "--out", str(tmp_path))
+    assert res.exit_code == 2 and "--until stops a local training at a gate" in res.output
+    res = soar("collect-experts", "--envs", PENDULUM, "--until", "nan", "--out", str(tmp_path))
+    assert res.exit_code == 2 and "--until must be a finite number" in res.output
+
+
 def test_new_datasets_are_compact_and_load_back_the_same(tmp_path) -> None:
     """Rollouts chain (s_{t+1} is the next step's s_t), so soar stores each episode's last
     next observation instead of all of them; the loader rebuilds them exactly."""
