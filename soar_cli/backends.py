@@ -67,6 +67,7 @@ from soar_core.runs import (
 )
 
 LOCK, JOB = ".lock", "job.json"
+USR2_AFTER_TERM_S = 5.0  # how long a SLURM job whose run stopped on SIGTERM waits for the USR2
 LOCAL_TIMEOUT_MIN = 30 * 24 * 60  # local runs: a month, i.e. no practical limit
 SLURM_TIME_MIN = 24 * 60  # default --time-min on SLURM
 FINAL = ("done", "failed")
@@ -257,6 +258,16 @@ class RunJob(submitit.helpers.Checkpointable):
         states: dict[str, str] = json.loads(raw) if raw else {}
         if os.WIFSIGNALED(status):
             return {d: _record_killed(Path(d), os.WTERMSIG(status), pid) for d in dirs}
+        if ("interrupted" in states.values() and set(received) == {signal.SIGTERM}
+                and previous and os.environ.get("SLURM_JOB_ID")):
+            # SLURM's preemption (submitit's `_interrupt`) sends SIGTERM, then USR2, whose handler
+            # requeues: the child may have checkpointed on the first before the second came.
+            # Wait for it with submitit's handlers back in place; they requeue and exit.
+            deadline = time.monotonic() + USR2_AFTER_TERM_S
+            log_event(Path(dirs[0]), f"stopped on SIGTERM: waiting {USR2_AFTER_TERM_S:g} s for "
+                                     f"SLURM's USR2 (requeue)")
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
         if "interrupted" in states.values() and received:
             handler = previous.get(received[-1])
             if callable(handler):

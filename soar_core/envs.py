@@ -7,6 +7,8 @@ per-env hyperparameters are in `soar_core.hyperparams`.
 
 from __future__ import annotations
 
+import functools
+import warnings
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -50,9 +52,22 @@ def env_info(env_id: str) -> EnvInfo:
                          f"(known: {', '.join(names)})") from None
 
 
+@functools.cache
+def _mujoco_warnings_to_python() -> None:
+    """MuJoCo prints each of its warnings to stderr and appends it to ./MUJOCO_LOG.TXT, once per
+    env made (HalfCheetah-v5's `settotalmass` deprecation: 64 times per expert collection, in
+    whatever folder soar runs from). Routed through Python's `warnings`, each is shown once."""
+    try:
+        import mujoco
+    except ImportError:  # the classic-control envs need no MuJoCo
+        return
+    mujoco.set_mju_user_warning(lambda text: warnings.warn(f"MuJoCo: {text}", stacklevel=2))
+
+
 def make_env(env_id: str) -> gym.Env:
     """A Gymnasium env with its default time limit; actions are clipped to the box by the loop."""
     info = env_info(env_id)
+    _mujoco_warnings_to_python()
     env = gym.make(env_id, max_episode_steps=info.horizon)
     assert isinstance(env.action_space, gym.spaces.Box)
     return env

@@ -45,14 +45,17 @@ PINNED = {
     ("csil+soar", "Hopper-v5", 0, 100_000, "learned"): "f87d9bf081ed",
     ("gail", "Hopper-v5", 0, 100_000, "learned"): "75feb2690ab6",
     ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "ab75a70100ff",
-    ("sqil+soar", "Walker2d-v5", 1, 50_000, "learned"): "a1a734e6bbd1",
+    ("sqil+soar", "Hopper-v5", 1, 50_000, "learned"): "42bf0f423626",
 }
 
 
 @pytest.mark.parametrize("point", sorted(PINNED))
-def test_run_ids_of_existing_configurations_are_pinned(point) -> None:
+def test_run_ids_of_existing_configurations_are_pinned(point, tmp_path) -> None:
     algo, env, seed, steps, reward = point
-    assert resolve(algo, env, seed, steps, expert_root=EXPERTS,
+    # the demonstrations' hash is part of an id: envs whose data may still be (re)collected are
+    # pinned without data, the two datasets that stay as they are with theirs
+    root = EXPERTS if env in ("Hopper-v5", "Pendulum-v1") else tmp_path
+    assert resolve(algo, env, seed, steps, expert_root=root,
                    critic_reward=reward).run_id() == PINNED[point]
 
 

@@ -81,9 +81,12 @@ def test_preempted_job_is_requeued_and_resumes_from_its_checkpoint(tmp_path, slu
     job_id = st["job"]
     rows_at_interrupt = len(curve)
     assert rows_at_interrupt < n, "finished before the interrupt"
-    # what submitit's SlurmJob._interrupt() does: SIGTERM, then the preemption signal USR2
+    # what submitit's SlurmJob._interrupt() does: SIGTERM, then the preemption signal USR2;
+    # a second apart, so that the run has checkpointed and stopped before USR2 comes (the race
+    # a loaded machine hits): the job must still be requeued
     for sig in ("SIGTERM", "USR2"):
         subprocess.run(["scancel", job_id, "--signal", sig], check=True)
+        time.sleep(1.0)
     t.join(300)
     assert not t.is_alive(), buf.getvalue()
     assert result["done"] == 1, buf.getvalue()
