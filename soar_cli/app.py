@@ -964,13 +964,13 @@ def show(
 def _show_preset(algo: str, env: str) -> None:
     """The resolved preset of `algo` on `env`, each value with the table it comes from."""
     from soar_core.envs import env_info
-    from soar_core.overrides import _flatten, sources
+    from soar_core.overrides import flatten, sources
     from soar_core.runs import resolve
 
     env_info(env)  # an unknown env: its one-line error, with the known ones
     cfg = resolve(algo, env, 0, expert_root=Path("/nonexistent"))  # no data read: a preset
     where = sources(cfg)
-    flat = _flatten({k: v for k, v in cfg.to_dict().items() if k in ("sac", "loop", "method")})
+    flat = flatten({k: v for k, v in cfg.to_dict().items() if k in ("sac", "loop", "method")})
     t = Table(title=f"{cfg.algo} on {env}: the preset (`--set KEY=...` overrides)")
     for col in ("key", "value", "declared in"):
         t.add_column(col)

@@ -161,6 +161,7 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None,
     # a status like a run's, so `soar status OUT/ENV` shows the training as running
     info = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
     write_status(work, "running", **info)
+
     def each(row: dict[str, Any]) -> None:
         progress.iteration(row)
         if on_iteration is not None:

@@ -24,8 +24,8 @@ CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or th
 CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "tensorboard")
 # Fields added after a schema version, with the value that reproduces what runs computed before
 # them: at that value a field is left out of the run id, so adding it renames no finished run.
-# A new field with a default that keeps today's behaviour goes here (tests/test_run_ids.py pins
-# the ids of a fixed set of configurations).
+# A new field with a default that keeps today's behaviour goes here (tests/test_hyperparameters.py
+# pins the ids of a fixed set of configurations).
 ID_NEUTRAL: dict[str, Any] = {"expert_data": ""}
 # Fields renamed after schema 2 without a change of meaning (new dotted name -> old). Run ids hash
 # the old spelling and configs saved with it load, so a rename renames no finished run.

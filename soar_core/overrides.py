@@ -123,17 +123,17 @@ def apply(cfg: RunConfig, assignment: dict[str, str]) -> RunConfig:
 
 def differences(cfg: RunConfig, preset: RunConfig) -> dict[str, Any]:
     """The dotted fields whose values differ between two configs of one run (for --dry-run)."""
-    flat = _flatten(cfg.to_dict())
-    ref = _flatten(preset.to_dict())
+    flat = flatten(cfg.to_dict())
+    ref = flatten(preset.to_dict())
     return {k: v for k, v in flat.items() if ref.get(k) != v and k.split(".")[0] in
             ("sac", "loop", "method")}
 
 
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
         if isinstance(v, dict):
-            out |= _flatten(v, f"{prefix}{k}.")
+            out |= flatten(v, f"{prefix}{k}.")
         else:
             out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
     return out
@@ -149,7 +149,7 @@ def sources(cfg: RunConfig) -> dict[str, str]:
     table = env_hyperparams(cfg.env)
     own = method.per_env.get(cfg.env, {})
     out: dict[str, str] = {}
-    for key in _flatten({"sac": cfg.to_dict()["sac"], "loop": cfg.to_dict()["loop"],
+    for key in flatten({"sac": cfg.to_dict()["sac"], "loop": cfg.to_dict()["loop"],
                          "method": cfg.method}):
         section, name = key.split(".", 1)
         where = {"sac": "SACConfig default", "loop": "LoopConfig default",
