@@ -478,7 +478,7 @@ def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_pat
     assert res.exit_code == 1 and trained == [("Walker2d-v5", None)], res.output
     assert "training the paper's missing experts one after the other: Walker2d-v5 (3,000,000 " \
            "steps), Ant-v5" in " ".join(res.output.split())
-    assert "Hopper-v5 (" not in res.output and "roughly 17 h" in res.output, res.output
+    assert "Hopper-v5 (" not in res.output and "roughly 20 h" in res.output, res.output
     for env in ("Walker2d-v5", "Ant-v5", "HalfCheetah-v5", "Humanoid-v5"):
         (tmp_path / env).mkdir()
         (tmp_path / env / "demos.npz").write_bytes(b"")
