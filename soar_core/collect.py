@@ -12,6 +12,14 @@ resumes from it), `curve.parquet`, and once training is over `final.pt` (the tra
 re-run with `--force` re-rolls the demonstrations without retraining) and `actor.pt`. A re-run
 with another configuration (other `--steps` or `--seed`) is refused with the difference spelled
 out, never silently mixed with the old training.
+
+The training folder is too large to commit (the replay buffer: about 3 GB for Humanoid at 1M
+steps), so every checkpoint also writes `<root>/<env>/carry.pt`, the same state less its
+buffer (a few MB): a training that one machine or session cannot finish is committed as its
+carry, and the same command elsewhere continues from it when there is no checkpoint. That
+resume is not exact: the buffer refills from the policy's own actions (never uniform-random
+ones) before updates restart, and the metadata lists the steps where it happened
+(`train_buffer_restarts`). The carry is removed once the dataset is saved.
 """
 
 from __future__ import annotations
@@ -42,7 +50,7 @@ from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
 RANDOM_EPISODES = 100  # episodes of the uniform-random policy behind `random_return`
-TRAIN_DIR, TRAIN_CONFIG, FINAL = "training", "config.json", "final.pt"
+TRAIN_DIR, TRAIN_CONFIG, FINAL, CARRY = "training", "config.json", "final.pt", "carry.pt"
 
 
 def expert_steps(env_id: str) -> int:
@@ -134,6 +142,37 @@ def _check_training_dir(work: Path, cfg: RunConfig) -> None:
                                           indent=2, default=str))
 
 
+def carry_state(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint less its replay buffer: what a carry holds."""
+    return {**checkpoint, "buffer": None}
+
+
+def write_carry(env_id: str, root: Path = DEFAULT_ROOT) -> Path:
+    """The carry of env_id's training from its latest checkpoint (for a training started
+    before carries were written on every checkpoint)."""
+    out = dataset_dir(env_id, root)
+    state = torch.load(out / TRAIN_DIR / CHECKPOINT, map_location="cpu", weights_only=True)
+    atomic_torch_save(carry_state(state), out / CARRY)
+    return out / CARRY
+
+
+def _adopt_carry(work: Path, cfg: RunConfig, progress: Progress) -> None:
+    """Continue from the committed carry when this machine has no checkpoint or final state
+    (a carry of another configuration is left alone, with a note)."""
+    carry = work.parent / CARRY
+    if not carry.exists() or (work / CHECKPOINT).exists() or (work / FINAL).exists():
+        return
+    try:
+        state = torch.load(carry, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 (a damaged file must not stop a fresh training)
+        progress.phase(f"{carry} is unreadable ({type(e).__name__}): not used")
+        return
+    if state.get("run_id") != cfg.run_id():
+        progress.phase(f"{carry} is of another configuration (other --steps or --seed): not used")
+        return
+    atomic_torch_save(state, work / CHECKPOINT)
+
+
 class GateReached(Exception):
     """Raised from a training's iteration callback: its demonstrations pass `--until`."""
 
@@ -144,6 +183,7 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None,
     end the training early by raising `GateReached` (after a checkpoint: it can resume)."""
     progress = progress or Progress()
     _check_training_dir(work, cfg)
+    _adopt_carry(work, cfg, progress)
     try:
         trainer = Trainer(cfg, work)
     except SoarError as e:  # a checkpoint from before config.json existed, of another config
@@ -157,6 +197,9 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None,
             trainer.rows = state["rows"]
             progress.training(cfg.env, cfg.iterations, cfg.iterations, cfg.steps)
             return trainer
+    for note in trainer.notes:
+        progress.phase(note)
+    trainer.on_checkpoint = lambda state: atomic_torch_save(carry_state(state), work.parent / CARRY)
     progress.training(cfg.env, cfg.iterations, len(trainer.rows), cfg.steps)
     # a status like a run's, so `soar status OUT/ENV` shows the training as running
     info = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
@@ -210,6 +253,7 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
     progress.env = env_id  # named in its lines even when no training is reported first
     if from_checkpoint:
         _check_training_dir(out / TRAIN_DIR, cfg)
+        _adopt_carry(out / TRAIN_DIR, cfg, progress)
         trainer = Trainer(cfg, out / TRAIN_DIR)
         if not trainer.rows:
             raise SoarError(f"no training checkpoint of this configuration in {out / TRAIN_DIR}")
@@ -247,12 +291,15 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
         "min_episode_length": int(det.episode_lengths.min()),
         "episodes_full_length": int((det.episode_lengths == cfg.loop.horizon).sum()),
         "train_wall_time_s": last.get("wall_time_s"),
+        # steps where the training resumed from a carry, its replay buffer restarted empty
+        "train_buffer_restarts": trainer.buffer_dropped_at,
         "paper_expert_return": PAPER_EXPERT_RETURNS.get(env_id),  # its 64-episode det return
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     data = ExpertData(det.observations, det.actions, det.next_observations, det.rewards,
                       det.terminated, det.episode_lengths, meta)
     save_expert(data, env_id, root)
+    (out / CARRY).unlink(missing_ok=True)  # the training folder keeps the full state
     return data
 
 

@@ -5,7 +5,8 @@
 
 Seeded once per run. Every iteration appends one row to the learning curve; every few iterations
 the complete state (networks, optimisers, buffer, RNGs, rows) is checkpointed at the iteration
-boundary, so a resumed run continues exactly where an uninterrupted one would be.
+boundary, so a resumed run continues exactly where an uninterrupted one would be (an expert's
+carry, which has no buffer, is the one inexact resume: collect.py).
 """
 
 from __future__ import annotations
@@ -95,6 +96,10 @@ class Trainer:
         self.stop_signal: int | None = None  # set by a signal handler: checkpoint and stop
         self.stop_reason: str | None = None  # why, when it was not a signal (logged)
         self.partial: dict[str, Any] | None = None  # progress inside an iteration, from a resume
+        # steps at which a resume found no replay buffer (an expert's carry, collect.py): from
+        # there the buffer refills with the policy's own actions, never uniform-random ones
+        self.buffer_dropped_at: list[int] = []
+        self.on_checkpoint: Callable[[dict[str, Any]], None] | None = None  # after each save
         self._t0 = time.perf_counter()
         self.last_checkpoint = time.monotonic()
         self._tb: Any = None  # TensorBoard writer, made on the first row (--tensorboard)
@@ -120,7 +125,7 @@ class Trainer:
         self.partial = None
         obs, _ = self.env.reset(seed=episode_seeds(self.rng, 1)[0])
         for i in range(start, n_steps):
-            if self.buffer.size < cfg.loop.start_steps:
+            if self.buffer.size < cfg.loop.start_steps and not self.buffer_dropped_at:
                 act = self.rng.uniform(self.low, self.high).astype(np.float32)
             else:
                 act = self.act(obs[None], deterministic=False)[0]
@@ -271,8 +276,11 @@ class Trainer:
             "buffer": self.buffer.state_dict(), "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
             "rng": self.rng.bit_generator.state, "eval_rng": self.eval_rng.bit_generator.state,
+            "buffer_dropped_at": self.buffer_dropped_at,
         }
         atomic_torch_save(state, self.run_dir / CHECKPOINT)
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(state)
 
     def resume(self) -> bool:
         """Load run_dir's checkpoint if there is one. An unreadable one is kept aside (named in
@@ -302,7 +310,13 @@ class Trainer:
         if self.sac is not None:
             self.sac.load_state_dict(state["sac"])
         self.method.load_state_dict(state["method"])
-        self.buffer.load_state_dict(state["buffer"])
+        self.buffer_dropped_at = list(state.get("buffer_dropped_at", []))
+        if state["buffer"] is None:  # a carry: the state less its buffer (collect.py)
+            step = rows[-1].get("step", 0) + (self.partial["steps_done"] if self.partial else 0)
+            self.buffer_dropped_at.append(int(step))
+            self.notes.append(f"resumed at step {step:,} without a replay buffer (a carry)")
+        else:
+            self.buffer.load_state_dict(state["buffer"])
         torch.set_rng_state(state["torch_rng"])
         if state["cuda_rng"] is not None and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(state["cuda_rng"])

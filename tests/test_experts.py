@@ -371,6 +371,62 @@ def test_collect_resumes_from_checkpoint(tmp_path, fast_random):
     assert collect.expert_steps("Walker2d-v5") == 3_000_000
 
 
+def test_a_carry_continues_a_training_without_its_buffer(tmp_path, fast_random):
+    """The committed carry (checkpoint less buffer) resumes a training whose folder is gone:
+    the same rows, the buffer refilled by the policy, the restart named in the metadata."""
+    import shutil
+
+    from soar_core.loop import Trainer
+
+    loop = {"checkpoint_every": 1, "iteration_steps": 300, "start_steps": 200, "update_after": 200}
+
+    class Stop(collect.Progress):
+        def __init__(self, stop_at=None):
+            self.starts, self.stop_at, self.phases = [], stop_at, []
+
+        def training(self, env_id, iterations, done, steps):
+            self.starts.append(done)
+
+        def iteration(self, row):
+            if row["iteration"] == self.stop_at:
+                raise KeyboardInterrupt
+
+        def phase(self, text):
+            self.phases.append(text)
+
+    with pytest.raises(KeyboardInterrupt):
+        collect.collect_expert(PENDULUM, 900, 1, root=tmp_path, progress=Stop(1), loop=loop)
+    work, carry = tmp_path / PENDULUM / "training", tmp_path / PENDULUM / "carry.pt"
+    full = torch.load(work / "checkpoint.pt", weights_only=True)
+    state = torch.load(carry, weights_only=True)
+    assert state["buffer"] is None and len(full["buffer"]["obs"]) == 300
+    assert state["rows"] == full["rows"] and carry.stat().st_size < (work / "checkpoint.pt").stat().st_size
+    shutil.rmtree(work)  # another machine: only the committed files
+
+    # after the carry every step acts with the policy, none uniform-random, none updates yet
+    cfg = collect.expert_config(PENDULUM, 900, 0, loop)
+    shutil.copyfile(carry, tmp_path / "checkpoint.pt")
+    trainer, calls = Trainer(cfg, tmp_path), []
+    trainer.act = lambda obs, deterministic: calls.append(obs) or trainer.sac.act(obs, deterministic)
+    trainer.policy_phase(150, 1)
+    assert len(calls) == 150 and trainer.buffer.size == 150 and trainer.buffer_dropped_at == [300]
+
+    p = Stop()
+    data = collect.collect_expert(PENDULUM, 900, 1, root=tmp_path, progress=p, loop=loop)
+    assert p.starts == [1] and any("without a replay buffer" in t for t in p.phases)
+    assert data.meta["train_steps"] == 900 and data.meta["train_buffer_restarts"] == [300]
+    assert not carry.exists()  # the dataset is saved: the carry has done its work
+
+    # a carry of another configuration (here: other --steps) is not used (said): a fresh start
+    (tmp_path / "other" / PENDULUM).mkdir(parents=True)
+    torch.save(state, tmp_path / "other" / PENDULUM / "carry.pt")
+    p = Stop()
+    again = collect.collect_expert(PENDULUM, 600, 1, root=tmp_path / "other", progress=p,
+                                   loop=loop)
+    assert again.meta["train_buffer_restarts"] == [] and p.starts == [0]
+    assert any("another configuration" in t for t in p.phases)
+
+
 def test_collect_from_checkpoint_stops_early_and_says_so(tmp_path, fast_random):
     loop = {"checkpoint_every": 1, "iteration_steps": 300, "start_steps": 200, "update_after": 200}
 
