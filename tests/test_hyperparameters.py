@@ -160,10 +160,10 @@ def test_expert_data_is_found_from_any_folder(tmp_path, monkeypatch) -> None:
     assert paths.default_expert_root() == tmp_path
     monkeypatch.delenv(paths.EXPERT_DIR_VAR)
     out = subprocess.run([sys.executable, "-m", "soar_cli.app", "run", "--algos", "rkl",
-                          "--envs", "Hopper-v5,Humanoid-v5", "--dry-run"], cwd=tmp_path,
+                          "--envs", "Hopper-v5,InvertedPendulum-v5", "--dry-run"], cwd=tmp_path,
                          capture_output=True, text=True, env={**os.environ, "COLUMNS": "200"})
     assert out.returncode == 0, out.stderr
-    assert "missing: no expert data for Humanoid-v5" in out.stderr
+    assert "missing: no expert data for InvertedPendulum-v5" in out.stderr
     assert "Hopper-v5" not in out.stderr.split("missing:", 1)[1]  # the shipped one is found
 
 
@@ -172,12 +172,14 @@ def test_the_design_cards_run_command_works_as_written(tmp_path) -> None:
                str(tmp_path))
     assert res.exit_code == 0, res.output
     assert "80 jobs" in res.output and "the paper's main benchmark" in res.output
+    # without some experts (a folder holding only Hopper's) it refuses, naming the command
+    only_hopper = tmp_path / "experts"
+    only_hopper.mkdir()
+    (only_hopper / "Hopper-v5").symlink_to(EXPERTS / "Hopper-v5")
     res = soar("run", "--algos", "rkl", "--seeds", "1", "--out", str(tmp_path / "r"),
-               "--backend", "debug")
-    missing = [e for e in ("Walker2d-v5", "Ant-v5", "Humanoid-v5")
-               if not (EXPERTS / e / "demos.npz").exists()]
-    assert missing and res.exit_code == 1
-    assert f"soar collect-experts --envs {','.join(missing)}" in res.output
+               "--backend", "debug", "--expert-dir", str(only_hopper))
+    assert res.exit_code == 1
+    assert "soar collect-experts --envs Walker2d-v5,Ant-v5,Humanoid-v5" in res.output
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").glob("*/curve.parquet"))
 
 
