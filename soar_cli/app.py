@@ -483,7 +483,7 @@ def collect_experts(
     from soar_cli.sweep import BACKENDS
     from soar_core.collect import RichProgress, collect_expert
     from soar_core.envs import env_info
-    from soar_core.experts import dataset_dir, load_expert, meta_warnings
+    from soar_core.experts import dataset_dir, load_expert, meta_warnings, read_carry
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -535,19 +535,24 @@ def collect_experts(
     if envs is None and import_paths:
         raise UsageError("--import needs --env")
     if envs is None:  # the paper's experts that are not there yet
-        from soar_core.collect import expert_steps
+        from soar_core.collect import expert_config, expert_steps
 
         todo = [e for e in PAPER_EXPERT_ENVS
                 if force or not (dataset_dir(e, out_dir) / "demos.npz").exists()]
+        carries = {e: read_carry(e, out_dir) or {} for e in todo}  # only this configuration's
+        done = {e: c.get("step", 0) if c.get("run_id") == expert_config(e, steps, seed).run_id()
+                else 0 for e, c in carries.items()}
         if not todo:
             out.print(f"every paper expert is in {out_dir} "
                       f"({', '.join(PAPER_EXPERT_ENVS)}); --force re-collects them")
             return
-        hours = sum((steps or expert_steps(e)) / EXPERT_STEPS_PER_S.get(e, 150)
+        hours = sum(max(0, (steps or expert_steps(e)) - done[e]) / EXPERT_STEPS_PER_S.get(e, 150)
                     for e in todo) / 3600
+        plan = ", ".join(f"{e} ({(steps or expert_steps(e)):,} steps"
+                         + (f", {done[e]:,} carried" if done[e] else "") + ")" for e in todo)
         err.print(f"--envs not given: training the paper's missing experts one after the "
-                  f"other: {', '.join(f'{e} ({(steps or expert_steps(e)):,} steps)' for e in todo)}"
-                  f"; roughly {hours:.0f} h on one core of this kind of CPU (a re-run resumes)",
+                  f"other: {plan}; roughly {hours:.0f} h on one core of this kind of CPU "
+                  f"(a re-run resumes)",
                   highlight=False, soft_wrap=True)
         envs = ",".join(todo)
     if steps is not None and steps <= 0:
@@ -664,6 +669,7 @@ def list_(
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
     from soar_core.envs import ENVIRONMENTS, TABULAR_ENVS
+    from soar_core.experts import read_carry
     from soar_core.hyperparams import env_hyperparams
     from soar_core.methods import METHODS, algorithm_names
     from soar_core.reference import reference_info
@@ -678,7 +684,8 @@ def list_(
     envs = [{"id": i.env_id, "obs_dim": i.obs_dim, "act_dim": i.act_dim, "horizon": i.horizon,
              "default_steps": env_hyperparams(i.env_id).steps,
              "expert_steps": env_hyperparams(i.env_id).expert_steps, "cheap": i.cheap,
-             "hyperparams": dataclasses.asdict(env_hyperparams(i.env_id))}
+             "hyperparams": dataclasses.asdict(env_hyperparams(i.env_id)),
+             "carry": read_carry(i.env_id, expert_dir)}  # an unfinished expert training
             for i in ENVIRONMENTS.values()]
     experts = expert_entries(expert_dir)
     from soar_core.tabular import ENV_ID, TabularConfig
@@ -728,6 +735,11 @@ def list_(
                     f"{num(x['random_return'])}, {x['bytes'] / 1e6:.1f} MB")
             if x["problem"]:
                 data += f" [red]{x['problem']}[/red]"
+        elif e["carry"]:
+            c, last = e["carry"], e["carry"].get("det_return")
+            data = (f"- (training carried at {c.get('step', 0):,} steps" +
+                    (f", evaluation {last:.1f}" if isinstance(last, (int, float)) else "") +
+                    ": soar collect-experts continues it)")
         t.add_row(e["id"], str(e["obs_dim"]), str(e["act_dim"]), str(e["horizon"]),
                   f"{e['default_steps']:,}", f"{e['expert_steps']:,}", data)
     t.add_row(ENV_ID, "2 states", str(tab.n_actions), "-",

@@ -15,11 +15,12 @@ out, never silently mixed with the old training.
 
 The training folder is too large to commit (the replay buffer: about 3 GB for Humanoid at 1M
 steps), so every checkpoint also writes `<root>/<env>/carry.pt`, the same state less its
-buffer (a few MB): a training that one machine or session cannot finish is committed as its
-carry, and the same command elsewhere continues from it when there is no checkpoint. That
-resume is not exact: the buffer refills from the policy's own actions (never uniform-random
-ones) before updates restart, and the metadata lists the steps where it happened
-(`train_buffer_restarts`). The carry is removed once the dataset is saved.
+buffer (a few MB), with `carry.json` saying where it is: a training that one machine or
+session cannot finish is committed as its carry, and the same command elsewhere continues
+from it when there is no checkpoint. That resume is not exact: the buffer refills from the
+policy's own actions (never uniform-random ones) before updates restart, and the metadata
+lists the steps where it happened (`train_buffer_restarts`). The carry is removed once the
+dataset is saved.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ import soar_core
 from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
-from soar_core.experts import DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
+from soar_core.experts import CARRY, CARRY_INFO, DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.lazy import torch
 from soar_core.loop import CHECKPOINT, Trainer
@@ -50,7 +51,7 @@ from soar_core.rollout import Episodes, run_episodes
 from soar_core.runs import resolve
 
 RANDOM_EPISODES = 100  # episodes of the uniform-random policy behind `random_return`
-TRAIN_DIR, TRAIN_CONFIG, FINAL, CARRY = "training", "config.json", "final.pt", "carry.pt"
+TRAIN_DIR, TRAIN_CONFIG, FINAL = "training", "config.json", "final.pt"
 
 
 def expert_steps(env_id: str) -> int:
@@ -142,17 +143,25 @@ def _check_training_dir(work: Path, cfg: RunConfig) -> None:
                                           indent=2, default=str))
 
 
-def carry_state(checkpoint: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint less its replay buffer: what a carry holds."""
-    return {**checkpoint, "buffer": None}
+def save_carry(checkpoint: dict[str, Any], out: Path) -> None:
+    """carry.pt (the checkpoint less its replay buffer) and carry.json (where it is, for
+    `soar list` and the collect-experts plan, which read no torch file) in the dataset folder."""
+    atomic_torch_save({**checkpoint, "buffer": None}, out / CARRY)
+    rows, partial = checkpoint["rows"], checkpoint.get("partial")
+    last = rows[-1] if rows else {}
+    info = {"run_id": checkpoint["run_id"],
+            "step": last.get("step", 0) + (partial["steps_done"] if partial else 0),
+            "det_return": last.get("det_return"), "wall_time_s": checkpoint["wall"],
+            "buffer_restarts": checkpoint.get("buffer_dropped_at", []),
+            "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    atomic_write_text(out / CARRY_INFO, json.dumps(info, indent=2))
 
 
 def write_carry(env_id: str, root: Path = DEFAULT_ROOT) -> Path:
     """The carry of env_id's training from its latest checkpoint (for a training started
     before carries were written on every checkpoint)."""
     out = dataset_dir(env_id, root)
-    state = torch.load(out / TRAIN_DIR / CHECKPOINT, map_location="cpu", weights_only=True)
-    atomic_torch_save(carry_state(state), out / CARRY)
+    save_carry(torch.load(out / TRAIN_DIR / CHECKPOINT, map_location="cpu", weights_only=True), out)
     return out / CARRY
 
 
@@ -199,7 +208,7 @@ def train_expert(cfg: RunConfig, work: Path, progress: Progress | None = None,
             return trainer
     for note in trainer.notes:
         progress.phase(note)
-    trainer.on_checkpoint = lambda state: atomic_torch_save(carry_state(state), work.parent / CARRY)
+    trainer.on_checkpoint = lambda state: save_carry(state, work.parent)
     progress.training(cfg.env, cfg.iterations, len(trainer.rows), cfg.steps)
     # a status like a run's, so `soar status OUT/ENV` shows the training as running
     info = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
@@ -299,7 +308,8 @@ def collect_expert(env_id: str, steps: int | None = None, episodes: int = 64, se
     data = ExpertData(det.observations, det.actions, det.next_observations, det.rewards,
                       det.terminated, det.episode_lengths, meta)
     save_expert(data, env_id, root)
-    (out / CARRY).unlink(missing_ok=True)  # the training folder keeps the full state
+    for name in (CARRY, CARRY_INFO):  # the training folder keeps the full state
+        (out / name).unlink(missing_ok=True)
     return data
 
 

@@ -22,6 +22,9 @@ mean-action rollouts; null when unknown), expert_return_source (how that number 
 _std, random_return / _std (uniform-random policy over `random_episodes` >= 100 episodes, the 0
 of D4RL-style normalisation), source (how the data was made), and free-form provenance
 (train_steps, seed, versions, import path, ...).
+An unfinished expert training may leave `carry.pt` (its state less the replay buffer, which
+`soar collect-experts` continues from; see `soar_core.collect`) and `carry.json` (where it is:
+steps, last evaluation, wall time) beside them, or in their place.
 Anyone can produce this by hand with `numpy.savez_compressed` and `json.dump`, or import a file
 with `soar collect-experts --import PATH --env ENV` (the paper's states.pt/actions.pt, a Minari
 dataset, or a plain .npz; see `soar_core.importers`).
@@ -55,6 +58,7 @@ from soar_core.errors import SoarError
 from soar_core.paths import default_expert_root
 from soar_core.rollout import Episodes
 
+CARRY, CARRY_INFO = "carry.pt", "carry.json"  # an unfinished training (collect.py)
 ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated",
           "episode_lengths")
 DTYPES = {"observations": np.float32, "actions": np.float32, "next_observations": np.float32,
@@ -188,6 +192,15 @@ def read_meta(env_id: str, root: Path = DEFAULT_ROOT) -> dict[str, Any] | None:
     if not isinstance(meta, dict):
         raise SoarError(f"expert metadata {p} is unreadable: not a JSON object")
     return meta
+
+
+def read_carry(env_id: str, root: Path = DEFAULT_ROOT) -> dict[str, Any] | None:
+    """carry.json of an unfinished expert training (None: none, or unreadable)."""
+    try:
+        info = json.loads((dataset_dir(env_id, root) / CARRY_INFO).read_text())
+    except (json.JSONDecodeError, OSError, UnicodeDecodeError):
+        return None
+    return info if isinstance(info, dict) else None
 
 
 def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = None,

@@ -401,6 +401,10 @@ def test_a_carry_continues_a_training_without_its_buffer(tmp_path, fast_random):
     state = torch.load(carry, weights_only=True)
     assert state["buffer"] is None and len(full["buffer"]["obs"]) == 300
     assert state["rows"] == full["rows"] and carry.stat().st_size < (work / "checkpoint.pt").stat().st_size
+    info = json.loads((tmp_path / PENDULUM / "carry.json").read_text())  # read without torch
+    assert info["step"] == 300 and info["run_id"] == state["run_id"] and info["wall_time_s"] > 0
+    listed = json.loads(soar("list", "--json", "--expert-dir", str(tmp_path)).output)
+    assert {e["id"]: e["carry"] for e in listed["environment_info"]}[PENDULUM]["step"] == 300
     shutil.rmtree(work)  # another machine: only the committed files
 
     # after the carry every step acts with the policy, none uniform-random, none updates yet
@@ -415,7 +419,7 @@ def test_a_carry_continues_a_training_without_its_buffer(tmp_path, fast_random):
     data = collect.collect_expert(PENDULUM, 900, 1, root=tmp_path, progress=p, loop=loop)
     assert p.starts == [1] and any("without a replay buffer" in t for t in p.phases)
     assert data.meta["train_steps"] == 900 and data.meta["train_buffer_restarts"] == [300]
-    assert not carry.exists()  # the dataset is saved: the carry has done its work
+    assert not carry.exists() and not carry.with_suffix(".json").exists()  # done its work
 
     # a carry of another configuration (here: other --steps) is not used (said): a fresh start
     (tmp_path / "other" / PENDULUM).mkdir(parents=True)
@@ -535,9 +539,20 @@ def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_pat
     assert "training the paper's missing experts one after the other: Walker2d-v5 (3,000,000 " \
            "steps), Ant-v5" in " ".join(res.output.split())
     assert "Hopper-v5 (" not in res.output and "roughly 20 h" in res.output, res.output
-    for env in ("Walker2d-v5", "Ant-v5", "HalfCheetah-v5", "Humanoid-v5"):
+    # a committed carry of this configuration shortens the plan; another one's does not
+    for env, run_id in (("Walker2d-v5", collect.expert_config("Walker2d-v5").run_id()),
+                        ("Ant-v5", "another-config")):
         (tmp_path / env).mkdir()
+        (tmp_path / env / "carry.json").write_text(json.dumps({"run_id": run_id,
+                                                               "step": 1_000_000}))
+    res = soar("collect-experts", "--out", str(tmp_path))
+    text = " ".join(res.output.split())
+    assert "Walker2d-v5 (3,000,000 steps, 1,000,000 carried), Ant-v5 (3,000,000 steps)" in text
+    assert "roughly 19 h" in text, text
+    trained.clear()
+    for env in ("Walker2d-v5", "Ant-v5", "HalfCheetah-v5", "Humanoid-v5"):
+        (tmp_path / env).mkdir(exist_ok=True)
         (tmp_path / env / "demos.npz").write_bytes(b"")
     res = soar("collect-experts", "--out", str(tmp_path))
     assert res.exit_code == 0 and "every paper expert is in" in res.output
-    assert len(trained) == 1
+    assert not trained
