@@ -523,6 +523,16 @@ def test_every_shipped_dataset_loads_and_passes_its_gate(env) -> None:
         assert data.observations.dtype == np.float32  # stored compactly
 
 
+def test_a_dry_run_over_the_shipped_paper_envs_finds_their_data(tmp_path) -> None:
+    paper = [e for e in SHIPPED if e in SHIP_GATES]
+    res = soar("run", "--algos", "rkl,rkl+soar", "--envs", ",".join(paper), "--seeds", "10",
+               "--dry-run", "--out", str(tmp_path))
+    assert res.exit_code == 0 and "missing" not in res.output, res.output
+    assert f"{len(paper) * 20} jobs" in res.output
+    listed = json.loads(soar("list", "--json").output)["experts"]
+    assert {e["env"] for e in listed} >= set(paper) and not any(e["problem"] for e in listed)
+
+
 def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_path,
                                                                         monkeypatch) -> None:
     trained: list[tuple[str, int]] = []
