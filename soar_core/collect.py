@@ -44,7 +44,7 @@ from soar_core.errors import SoarError
 from soar_core.experts import CARRY, CARRY_INFO, DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.lazy import torch
-from soar_core.loop import CHECKPOINT, Trainer
+from soar_core.loop import CHECKPOINT, Trainer, checkpoint_step
 from soar_core.reference import PAPER_EXPERT_RETURNS
 from soar_core.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.rollout import Episodes, run_episodes
@@ -147,10 +147,8 @@ def save_carry(checkpoint: dict[str, Any], out: Path) -> None:
     """carry.pt (the checkpoint less its replay buffer) and carry.json (where it is, for
     `soar list` and the collect-experts plan, which read no torch file) in the dataset folder."""
     atomic_torch_save({**checkpoint, "buffer": None}, out / CARRY)
-    rows, partial = checkpoint["rows"], checkpoint.get("partial")
-    last = rows[-1] if rows else {}
-    info = {"run_id": checkpoint["run_id"],
-            "step": last.get("step", 0) + (partial["steps_done"] if partial else 0),
+    last = checkpoint["rows"][-1] if checkpoint["rows"] else {}
+    info = {"run_id": checkpoint["run_id"], "step": checkpoint_step(checkpoint),
             "det_return": last.get("det_return"), "wall_time_s": checkpoint["wall"],
             "buffer_restarts": checkpoint.get("buffer_dropped_at", []),
             "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z")}

@@ -312,8 +312,8 @@ class Trainer:
         self.method.load_state_dict(state["method"])
         self.buffer_dropped_at = list(state.get("buffer_dropped_at", []))
         if state["buffer"] is None:  # a carry: the state less its buffer (collect.py)
-            step = rows[-1].get("step", 0) + (self.partial["steps_done"] if self.partial else 0)
-            self.buffer_dropped_at.append(int(step))
+            step = checkpoint_step(state)
+            self.buffer_dropped_at.append(step)
             self.notes.append(f"resumed at step {step:,} without a replay buffer (a carry)")
         else:
             self.buffer.load_state_dict(state["buffer"])
@@ -323,6 +323,12 @@ class Trainer:
         self.rng.bit_generator.state = state["rng"]
         self.eval_rng.bit_generator.state = state["eval_rng"]
         return True
+
+
+def checkpoint_step(state: dict[str, Any]) -> int:
+    """The policy-phase steps a checkpoint had done (into its unfinished iteration, if any)."""
+    last = state["rows"][-1] if state["rows"] else {}
+    return int(last.get("step", 0)) + (state["partial"]["steps_done"] if state.get("partial") else 0)
 
 
 def train(cfg: RunConfig, run_dir: Path | None = None, expert_root: Path = DEFAULT_ROOT,
