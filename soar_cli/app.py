@@ -27,7 +27,7 @@ PAPER_EXPERT_ENVS = (*PAPER_MAIN_ENVS, "HalfCheetah-v5")  # every env it trained
 # SAC training steps a second of an expert training on one core of this 2-core machine (measured:
 # the updates, their env steps and evaluations), for the rough time `collect-experts` announces
 EXPERT_STEPS_PER_S = {"Hopper-v5": 220, "Walker2d-v5": 210, "HalfCheetah-v5": 190, "Ant-v5": 135,
-                      "Humanoid-v5": 150}
+                      "Humanoid-v5": 120}
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="soar: run, sweep and report optimistic imitation learning (IL-SOAR).")

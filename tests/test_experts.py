@@ -548,7 +548,7 @@ def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_pat
     assert res.exit_code == 1 and trained == [("Walker2d-v5", None)], res.output
     assert "training the paper's missing experts one after the other: Walker2d-v5 (3,000,000 " \
            "steps), Ant-v5" in " ".join(res.output.split())
-    assert "Hopper-v5 (" not in res.output and "roughly 20 h" in res.output, res.output
+    assert "Hopper-v5 (" not in res.output and "roughly 21 h" in res.output, res.output
     # a committed carry of this configuration shortens the plan; another one's does not
     for env, run_id in (("Walker2d-v5", collect.expert_config("Walker2d-v5").run_id()),
                         ("Ant-v5", "another-config")):
@@ -558,7 +558,7 @@ def test_collect_experts_alone_trains_the_missing_paper_experts_in_order(tmp_pat
     res = soar("collect-experts", "--out", str(tmp_path))
     text = " ".join(res.output.split())
     assert "Walker2d-v5 (3,000,000 steps, 1,000,000 carried), Ant-v5 (3,000,000 steps)" in text
-    assert "roughly 19 h" in text, text
+    assert "roughly 20 h" in text, text
     trained.clear()
     for env in ("Walker2d-v5", "Ant-v5", "HalfCheetah-v5", "Humanoid-v5"):
         (tmp_path / env).mkdir(exist_ok=True)
