@@ -155,14 +155,6 @@ def save_carry(checkpoint: dict[str, Any], out: Path) -> None:
     atomic_write_text(out / CARRY_INFO, json.dumps(info, indent=2))
 
 
-def write_carry(env_id: str, root: Path = DEFAULT_ROOT) -> Path:
-    """The carry of env_id's training from its latest checkpoint (for a training started
-    before carries were written on every checkpoint)."""
-    out = dataset_dir(env_id, root)
-    save_carry(torch.load(out / TRAIN_DIR / CHECKPOINT, map_location="cpu", weights_only=True), out)
-    return out / CARRY
-
-
 def _adopt_carry(work: Path, cfg: RunConfig, progress: Progress) -> None:
     """Continue from the committed carry when this machine has no checkpoint or final state
     (a carry of another configuration is left alone, with a note)."""
