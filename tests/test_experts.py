@@ -524,6 +524,7 @@ def test_every_shipped_dataset_loads_and_passes_its_gate(env) -> None:
 
 
 def test_a_dry_run_over_the_shipped_paper_envs_finds_their_data(tmp_path) -> None:
+    assert set(SHIP_GATES) <= set(SHIPPED)  # all five paper envs ship an expert
     paper = [e for e in SHIPPED if e in SHIP_GATES]
     res = soar("run", "--algos", "rkl,rkl+soar", "--envs", ",".join(paper), "--seeds", "10",
                "--dry-run", "--out", str(tmp_path))
