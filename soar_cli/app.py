@@ -539,8 +539,9 @@ def collect_experts(
 
         todo = [e for e in PAPER_EXPERT_ENVS
                 if force or not (dataset_dir(e, out_dir) / "demos.npz").exists()]
-        done = {e: c.get("step", 0) if (c := read_carry(e, out_dir)) and c.get("run_id") ==  # this config's
-                expert_config(e, steps, seed).run_id() else 0 for e in todo}
+        # steps already trained: a committed carry's, where it is this configuration's
+        done = {e: c.get("step", 0) if (c := read_carry(e, out_dir))
+                and c.get("run_id") == expert_config(e, steps, seed).run_id() else 0 for e in todo}
         if not todo:
             out.print(f"every paper expert is in {out_dir} "
                       f"({', '.join(PAPER_EXPERT_ENVS)}); --force re-collects them")
