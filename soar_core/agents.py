@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from soar_core import absorbing
 from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError
@@ -86,6 +87,7 @@ def rebuild(state: dict[str, Any], expert_root: Path = DEFAULT_ROOT) -> Agent:
     """Policy (and learned reward) of a kept agent, on the CPU."""
     cfg = RunConfig.from_dict(state["config"])
     info, device = env_info(cfg.env), torch.device("cpu")
+    obs_dim = info.obs_dim + 1 if cfg.loop.absorbing else info.obs_dim  # absorbing.py's flag
     low, high = action_bounds(make_env(cfg.env))
     algo = parse_algo(cfg.algo)
     method, note = None, ""
@@ -95,35 +97,43 @@ def rebuild(state: dict[str, Any], expert_root: Path = DEFAULT_ROOT) -> Agent:
             try:
                 expert = load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim
                                      ).first(cfg.experts)
+                if cfg.loop.absorbing:
+                    expert = absorbing.pad(expert, cfg.loop.horizon)
             except SoarError as e:
                 if state["actor"] is None:  # BC acts through its method
                     raise SoarError(f"{cfg.algo} needs its expert data to rebuild: {e}") from None
                 note = f"no learned return: {e}"
         if expert is not None or not algo.method.needs_expert:
-            ctx = Context(cfg.env, info.obs_dim, info.act_dim, low, high, cfg.loop.horizon,
+            ctx = Context(cfg.env, obs_dim, info.act_dim, low, high, cfg.loop.horizon,
                           device, np.random.default_rng(0), expert, cfg.critic_reward)
             method = algo.method(ctx, algo.method.Config(**cfg.method))
             method.load_state_dict(state["method"])
     else:
         note = "no learned return: trained on the true reward"
     if state["actor"] is not None:
-        actor = networks.TanhGaussianActor(info.obs_dim, info.act_dim, cfg.sac.hidden, low, high)
+        actor = networks.TanhGaussianActor(obs_dim, info.act_dim, cfg.sac.hidden, low, high)
         actor.load_state_dict(state["actor"])
 
         def policy(obs: np.ndarray, deterministic: bool) -> np.ndarray:
+            if cfg.loop.absorbing:
+                obs = absorbing.augment(obs)
             return actor.act(torch.as_tensor(obs, dtype=torch.float32), deterministic).numpy()
     else:
         policy = method.act  # type: ignore[union-attr]
     reward = None
     if method is not None and algo.method.learns_reward:
-        reward = _episode_reward(method)
+        reward = _episode_reward(method, cfg.loop.horizon if cfg.loop.absorbing else None)
     elif method is not None:
         note = f"no learned return: {algo.method.name} learns no reward"
     return Agent(cfg.env, cfg.algo, policy, reward, note)
 
 
-def _episode_reward(method: Method) -> Callable[[Episodes], np.ndarray]:
+def _episode_reward(method: Method, pad_to: int | None = None) -> Callable[[Episodes], np.ndarray]:
+    """Per-episode learned return; with absorbing states (pad_to = T) a fall continues in s_a
+    to T, as the method's own reward step sees it."""
     def per_episode(ep: Episodes) -> np.ndarray:
+        if pad_to is not None:
+            ep = absorbing.pad(ep, pad_to)
         with torch.no_grad():
             r = method.reward(*(torch.as_tensor(x, dtype=torch.float32) for x in
                                 (ep.observations, ep.actions, ep.next_observations)))

@@ -26,7 +26,8 @@ CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "ten
 # them: at that value a field is left out of the run id, so adding it renames no finished run.
 # A new field with a default that keeps today's behaviour goes here (tests/test_hyperparameters.py
 # pins the ids of a fixed set of configurations).
-ID_NEUTRAL: dict[str, Any] = {"expert_data": ""}
+ID_NEUTRAL: dict[str, Any] = {"expert_data": "", "loop.absorbing": False,
+                               "method.reward_center": False, "method.reward_zero_init": False}
 # Fields renamed after schema 2 without a change of meaning (new dotted name -> old). Run ids hash
 # the old spelling and configs saved with it load, so a rename renames no finished run.
 RENAMED: dict[str, str] = {"sac.sigma": "sac.clip", "method.reward_bound": "method.reward_clip",
@@ -46,6 +47,7 @@ class LoopConfig:
     rollouts: int = 10  # fresh stochastic trajectories per iteration for the cost update
     eval_episodes: int = 20  # deterministic and stochastic episodes each, on the true reward
     horizon: int = 1000  # T
+    absorbing: bool = False  # absorbing states at terminations (soar_core/absorbing.py); off: paper
     checkpoint_every: int = 5  # iterations between checkpoints (at most)
     checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
     keep_best: bool = False  # also keep the agent of the best deterministic evaluation

@@ -11,7 +11,9 @@ carry, which has no buffer, is the one inexact resume: collect.py).
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from soar_core import absorbing
 from soar_core.agents import agent_state, save_agent
 from soar_core.buffer import ReplayBuffer
 from soar_core.config import RunConfig
@@ -79,16 +82,22 @@ class Trainer:
         self.low, self.high = action_bounds(self.env)
         n_envs = max(cfg.loop.rollouts, cfg.loop.eval_episodes)
         self.envs = [make_env(cfg.env) for _ in range(n_envs)]
+        # absorbing states (`loop.absorbing`): every observation the learner sees gets a flag
+        self.absorbing = cfg.loop.absorbing
+        obs_dim = info.obs_dim + 1 if self.absorbing else info.obs_dim
         expert = None
         if algo.method.needs_expert:
             expert = load_expert(cfg.env, expert_root, info.obs_dim, info.act_dim).first(cfg.experts)
-        ctx = Context(cfg.env, info.obs_dim, info.act_dim, self.low, self.high, cfg.loop.horizon,
+            if self.absorbing:
+                expert = absorbing.pad(expert, cfg.loop.horizon)
+        ctx = Context(cfg.env, obs_dim, info.act_dim, self.low, self.high, cfg.loop.horizon,
                       self.device, self.rng, expert, cfg.critic_reward)
         self.method: Method = algo.method(ctx, algo.method.Config(**cfg.method))
-        self.sac = SAC(info.obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device) \
+        self.sac = SAC(obs_dim, info.act_dim, self.low, self.high, cfg.sac, self.device) \
             if algo.method.uses_sac else None
-        capacity = max(1, min(cfg.sac.buffer_size, cfg.steps))
-        self.buffer = ReplayBuffer(info.obs_dim, info.act_dim, capacity, self.device)
+        # a termination adds one absorbing transition, so at most two per env step
+        capacity = max(1, min(cfg.sac.buffer_size, cfg.steps * (2 if self.absorbing else 1)))
+        self.buffer = ReplayBuffer(obs_dim, info.act_dim, capacity, self.device)
         self.rows: list[dict[str, Any]] = []
         self.env_steps_total = 0
         self.wall_before = 0.0  # seconds spent before the last resume
@@ -130,7 +139,10 @@ class Trainer:
             else:
                 act = self.act(obs[None], deterministic=False)[0]
             nxt, rew, term, trunc, _ = self.env.step(act)
-            self.buffer.add(obs, act, rew, nxt, term)
+            if self.absorbing:
+                absorbing.store(self.buffer, obs, act, rew, nxt, term)
+            else:
+                self.buffer.add(obs, act, rew, nxt, term)
             obs = nxt
             if term or trunc:
                 obs, _ = self.env.reset(seed=episode_seeds(self.rng, 1)[0])
@@ -150,6 +162,8 @@ class Trainer:
 
     def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """The learner's policy: SAC's actor, or the method's own (BC trains no SAC)."""
+        if self.absorbing:
+            obs = absorbing.augment(obs)
         return (self.sac or self.method).act(obs, deterministic)
 
     def evaluate(self) -> tuple[Episodes, Episodes]:
@@ -187,8 +201,9 @@ class Trainer:
         if self.run_dir is not None:
             save_agent(self.run_dir, agent_state(self.cfg, self.sac, self.method, self.rows[-1]))
             (self.run_dir / CHECKPOINT).unlink(missing_ok=True)
-        if self._tb is not None:
-            self._tb.close()
+        if self._tb:
+            with contextlib.suppress(Exception):  # bookkeeping never fails a finished run
+                self._tb.close()
 
     def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
         """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
@@ -197,7 +212,10 @@ class Trainer:
         if self.method.needs_rollouts:
             agent = self.episodes(cfg.loop.rollouts, False, self.rng)
             self.env_steps_total += agent.steps
+            if self.absorbing:  # the falls continue in s_a to T (absorbing.pad)
+                agent = absorbing.pad(agent, cfg.loop.horizon)
             diag |= self.method.update(agent)
+            diag |= self.method.after_update(agent)
         det, sto = self.evaluate()
         bad = sorted(k for k, v in diag.items() if not math.isfinite(v))
         if bad:  # stop, keep the rows before it, never count as done
@@ -226,15 +244,30 @@ class Trainer:
     def scalars(self, row: dict[str, Any]) -> None:
         """The row as TensorBoard scalars at its policy-phase step (the curve stays the source
         of truth; rows redone after a resume are written again at the same steps)."""
-        if self._tb is None:
-            from torch.utils.tensorboard import SummaryWriter
+        if self._tb is False:  # failed once this attempt: bookkeeping never fails training
+            return
+        try:
+            if self._tb is None:
+                from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(self.run_dir / "tensorboard"))
-        for k, v in row.items():
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in (
-                    "iteration", "step", "seed", "critics", "experts", "clip"):
-                self._tb.add_scalar(k, v, row["step"])
-        self._tb.flush()
+                folder = self.run_dir / "tensorboard"
+                folder.mkdir(exist_ok=True)
+                if not os.access(folder, os.W_OK):  # its writer thread would die on it later
+                    raise PermissionError(f"{folder} is not writable")
+                self._tb = SummaryWriter(str(folder))
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in (
+                        "iteration", "step", "seed", "critics", "experts", "clip"):
+                    self._tb.add_scalar(k, v, row["step"])
+            self._tb.flush()
+        except Exception as e:  # noqa: BLE001 - an OS error, a dead writer thread...
+            append_log(self.run_dir, f"warning: TensorBoard scalars not written "
+                                     f"({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
+                                     f"the curve is unaffected and training goes on")
+            with contextlib.suppress(Exception):
+                if self._tb:
+                    self._tb.close()
+            self._tb = False
 
     def progress_line(self, row: dict[str, Any]) -> str:
         """log.txt's line for a finished iteration: where the run is, how fast, its losses."""

@@ -211,6 +211,8 @@ class PackedTrainer:
         self.cfg = cfgs[0]
         if not parse_algo(self.cfg.algo).method.uses_sac:
             raise NotPackable(f"{self.cfg.algo} trains no SAC")
+        if self.cfg.loop.absorbing:  # its buffer writes live in Trainer.policy_phase only
+            raise NotPackable("absorbing states are not packed")
         self.trainers: list[Trainer] = []
         self.streams: list[dict[str, torch.Generator]] = []
         for cfg, d in zip(cfgs, run_dirs, strict=True):

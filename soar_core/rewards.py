@@ -24,6 +24,9 @@ class RewardConfig:
     reward_weight_decay: float = 1e-3
     reward_steps: int = 1  # Adam steps per iteration (1 in the paper)
     reward_bound: float = 10.0  # r_theta clamped to +-reward_bound
+    # soar's remedies for the honest slow start (algorithms.md section 8), off = the paper's:
+    reward_center: bool = False  # critics' labels r - mean r over the latest reward step's states
+    reward_zero_init: bool = False  # the output layer starts at zero: r = 0 everywhere at step 0
 
 
 class LearnedReward:
@@ -32,6 +35,10 @@ class LearnedReward:
         self.state_only = state_only
         self.net = networks.RewardNet(obs_dim if state_only else obs_dim + act_dim, tuple(cfg.reward_hidden),
                              cfg.reward_bound).to(device)
+        if cfg.reward_zero_init:  # after the usual init, so every other draw is unchanged
+            out = self.net.net[-1]
+            torch.nn.init.zeros_(out.weight)
+            torch.nn.init.zeros_(out.bias)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.reward_lr,
                                     weight_decay=cfg.reward_weight_decay, betas=(0.9, 0.999))
 

@@ -114,6 +114,10 @@ class Method:
         """The cost update after each iteration's fresh rollouts; returns diagnostics."""
         return {}
 
+    def after_update(self, agent: Episodes) -> dict[str, float]:
+        """What follows every cost update whatever the method (reward centring)."""
+        return {}
+
     def state_dict(self) -> dict[str, Any]:
         return {}
 
@@ -144,12 +148,39 @@ class RewardNetMethod(Method):
         super().__init__(ctx, cfg)
         self.r = LearnedReward(ctx.obs_dim, ctx.act_dim, bool(self.state_only), cfg, ctx.device)
         self.expert = transitions(ctx.expert, ctx.device)
+        # reward centring (`method.reward_center`): the critics' labels are r - centre, the
+        # centre the mean of r over the states of the latest reward step (before the first
+        # one: over the expert's). A constant shift of r, which the ML-IRL loss cannot see,
+        # then no longer reaches the critics as a survival bonus or penalty.
+        self.centre = self._mean_reward(self.expert) if cfg.reward_center else None
 
     def reward(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         return self.r(obs, act, next_obs)
 
+    def critic_batch(self, buffer: ReplayBuffer, idx: np.ndarray) -> Batch:
+        batch = super().critic_batch(buffer, idx)
+        if self.centre is None or self.ctx.critic_reward == "env":
+            return batch
+        return batch._replace(rew=batch.rew - self.centre)
+
+    def _mean_reward(self, *data: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Mean of r over the states of every (obs, act, next_obs) set in data, pooled."""
+        with torch.no_grad():
+            return torch.cat([self.r(*d) for d in data]).mean()
+
+    def after_update(self, agent: Episodes) -> dict[str, float]:
+        if self.centre is None:
+            return {}
+        self.centre = self._mean_reward(transitions(agent, self.ctx.device), self.expert)
+        return {"reward_centre": self.centre.item()}
+
     def state_dict(self) -> dict[str, Any]:
-        return {"reward": self.r.state_dict()}
+        out: dict[str, Any] = {"reward": self.r.state_dict()}
+        if self.centre is not None:
+            out["centre"] = self.centre
+        return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.r.load_state_dict(state["reward"])
+        if self.centre is not None and "centre" in state:
+            self.centre = state["centre"].to(self.ctx.device)
