@@ -70,6 +70,9 @@ def check_keys(sets: list[tuple[str, list[str]]], algos: list[str]) -> None:
                                  f"run's)")
             for v in values:
                 convert(key, valid[key], v)
+            if key == "loop.absorbing" and not parse_algo(algo).method.absorbing_applies:
+                raise UsageError(f"--set loop.absorbing does not apply to {parse_algo(algo).name}:"
+                                 f" it has no learned reward to score the absorbing state")
 
 
 def convert(key: str, f: dataclasses.Field, raw: str) -> Any:

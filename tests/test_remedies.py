@@ -153,3 +153,18 @@ def test_absorbing_run_trains_resumes_and_evaluates(tmp_path) -> None:
     agent = rebuild(load_agent(run))
     out = evaluate(agent, 1, True, 0)
     assert np.isfinite(out["mean"]) and np.isfinite(out["learned_mean"])
+
+
+@pytest.mark.parametrize("algo", ["csil", "sqil", "gail", "bc"])
+def test_absorbing_is_refused_where_no_learned_reward_scores_it(algo, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from soar_cli.app import app
+
+    res = CliRunner().invoke(app, ["run", "--algos", algo, "--envs", "Hopper-v5", "--set",
+                                   "loop.absorbing=true", "--dry-run", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "loop.absorbing does not apply" in res.output, res.output
+    ok = CliRunner().invoke(app, ["run", "--algos", "rkl,ml-irl-sa,opt-ail", "--envs", "Hopper-v5",
+                                  "--set", "loop.absorbing=true", "--dry-run", "--out",
+                                  str(tmp_path)])
+    assert ok.exit_code == 0, ok.output

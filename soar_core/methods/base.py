@@ -57,6 +57,8 @@ class Method:
     # whether `--critic-reward env` (the public code's critics, on the env reward) applies
     env_critics_apply: ClassVar[bool] = False
     env_critics_refusal: ClassVar[str] = "its public code does not train critics on the env reward"
+    # whether `loop.absorbing` applies: a learned reward that scores the absorbing state
+    absorbing_applies: ClassVar[bool] = False
     Config: ClassVar[type] = NoConfig  # the method's hyperparameters and their defaults
     default_sigma: ClassVar[float] = 5.0  # sigma of +soar where `per_env` gives none
     # The method's own per-env values: "sigma" (of +soar) and fields of Config. What every method
@@ -143,6 +145,7 @@ class RewardNetMethod(Method):
     Config = RewardConfig
     env_critics_apply = True
     learns_reward = True
+    absorbing_applies = True
 
     def __init__(self, ctx: Context, cfg: RewardConfig):
         super().__init__(ctx, cfg)
