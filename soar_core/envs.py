@@ -43,13 +43,41 @@ TABULAR_ENVS = ("tabular-hard",)
 
 
 def env_info(env_id: str) -> EnvInfo:
-    """Look an environment up, with a one-line error that lists the known ones."""
-    try:
+    """Look an environment up: soar's table first (no simulator needed), else any Gymnasium id
+    with flat Box observation and action spaces (`registered_info`); a one-line error with the
+    nearest names otherwise."""
+    if env_id in ENVIRONMENTS:
         return ENVIRONMENTS[env_id]
-    except KeyError:
-        names = list(ENVIRONMENTS) + list(TABULAR_ENVS)
-        raise UsageError(f"unknown environment '{env_id}'{did_you_mean(env_id, names)} "
-                         f"(known: {', '.join(names)})") from None
+    if env_id in gym.registry:
+        return registered_info(env_id)
+    names = list(ENVIRONMENTS) + list(TABULAR_ENVS)
+    hint = did_you_mean(env_id, names) or did_you_mean(env_id, list(gym.registry))
+    raise UsageError(f"unknown environment '{env_id}'{hint} (soar's: {', '.join(names)}; any "
+                     f"registered Gymnasium id with Box spaces works too)")
+
+
+@functools.cache
+def registered_info(env_id: str) -> EnvInfo:
+    """A Gymnasium id outside soar's table: its shapes from one env made and closed, T from its
+    spec's `max_episode_steps` (1000 where it has none). Its budgets are soar's defaults
+    (`hyperparams.DEFAULT`), its SAC values the shared ones."""
+    _mujoco_warnings_to_python()
+    try:
+        env = gym.make(env_id)
+    except Exception as e:  # noqa: BLE001 (a missing extra, a broken registration...)
+        raise UsageError(f"environment '{env_id}' cannot be made here ({type(e).__name__}: "
+                         f"{str(e).splitlines()[0][:160] if str(e) else ''})") from None
+    obs, act = env.observation_space, env.action_space
+    env.close()
+    for what, space in (("observation", obs), ("action", act)):
+        if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+            raise UsageError(f"environment '{env_id}': soar needs flat Box observation and "
+                             f"action spaces, its {what} space is {space}")
+    if not (np.isfinite(act.low).all() and np.isfinite(act.high).all()):
+        raise UsageError(f"environment '{env_id}': its action box is unbounded ({act})")
+    horizon = gym.spec(env_id).max_episode_steps or 1000
+    limit = float(max(np.abs(act.low).max(), np.abs(act.high).max()))
+    return EnvInfo(env_id, int(obs.shape[0]), int(act.shape[0]), int(horizon), act_limit=limit)
 
 
 @functools.cache

@@ -23,8 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from soar_core.errors import UsageError, did_you_mean
-
 # uniform-random episodes (x T steps) before an expert's SAC updates start (algorithms.md sec. 5)
 EXPERT_RANDOM_EPISODES = 10
 EXPERT_EVAL_EPISODES = 5  # an expert's training curve is a progress signal only
@@ -59,10 +57,17 @@ ENV_HYPERPARAMS: dict[str, EnvHyperparams] = {
 }
 
 
+# Any other Gymnasium id with Box spaces (`envs.registered_info`): Hopper's budgets, every other
+# value the shared default (its T comes from its spec).
+DEFAULT = EnvHyperparams(steps=1_000_000, expert_steps=1_000_000)
+
+
 def env_hyperparams(env_id: str) -> EnvHyperparams:
-    """The env's entry (no simulator import: the report code reads budgets from here too)."""
-    try:
+    """The env's entry (no simulator import for the table's envs: the report code reads budgets
+    from here too); `DEFAULT` for any other registered Gymnasium id with Box spaces."""
+    if env_id in ENV_HYPERPARAMS:
         return ENV_HYPERPARAMS[env_id]
-    except KeyError:
-        raise UsageError(f"unknown environment '{env_id}'"
-                         f"{did_you_mean(env_id, list(ENV_HYPERPARAMS))}") from None
+    from soar_core.envs import env_info  # the registry lookup: only for envs outside the table
+
+    env_info(env_id)  # an unknown or unusable id is a one-line error naming the nearest ones
+    return DEFAULT
