@@ -753,7 +753,8 @@ def list_(
 def report(
     inputs: Annotated[list[Path] | None, typer.Argument(help="results folders or tables")] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="report folder")] = Path("report"),
-    normalize: Annotated[str, typer.Option(help="d4rl | expert")] = "d4rl",
+    normalize: Annotated[str | None, typer.Option(
+        help="d4rl | expert (tables: d4rl when not given; given: learning curves too)")] = None,
     threshold: Annotated[float, typer.Option(help="fraction of expert return to reach")] = 0.9,
     scores: Annotated[Path | None, typer.Option(help="CSV/parquet: env, expert_return, "
                                                      "random_return")] = None,
@@ -764,6 +765,9 @@ def report(
              "beside ours, tables/vs_reference.csv; with no results, its own figures")] = None,
     envs: Annotated[str | None, typer.Option(help="only these envs (comma-separated)")] = None,
     algos: Annotated[str | None, typer.Option(help="only these algorithms")] = None,
+    smooth: Annotated[int | None, typer.Option(
+        help="moving average of the curves over K evaluations (0 = raw; default: about 1/20 "
+             "of the longest curve)")] = None,
 ) -> None:
     """Figures, tables and report.md from learning curves (`soar analyze` is the same)."""
     folder_option(out_dir, "out")
@@ -773,6 +777,8 @@ def report(
     if n_boot < 1:
         raise UsageError(f"--n-boot must be positive, got {n_boot}")
     at_most(n_boot, "n-boot")
+    if smooth is not None and smooth < 0:
+        raise UsageError(f"--smooth must be 0 (raw) or a number of evaluations, got {smooth}")
     from soar_core.report import build_report, print_summary
 
     paths = inputs or ([] if reference else [Path("results")])
@@ -782,7 +788,7 @@ def report(
     try:
         summary = build_report(paths, out_dir, normalize, threshold, scores, expert_dir, n_boot,
                                reference=reference, envs=parse_list(envs, str, "envs"),
-                               algos=parse_list(algos, str, "algos"))
+                               algos=parse_list(algos, str, "algos"), smooth=smooth)
     except ValueError as e:
         raise UsageError(str(e).splitlines()[0]) from None
     print_summary(summary, out)

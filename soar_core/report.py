@@ -19,8 +19,10 @@ Definitions used throughout (also written into report.md):
   left out of final scores, sample efficiency and the across-env average (they would compare
   different budgets). A method with no complete run yet falls back to the 95% rule (noted).
 * Seed-mean curves put the seeds of a method on the union of their evaluation steps by linear
-  interpolation (no extrapolation); learning-curve bands are 95% Student-t intervals of the seed
-  mean; aggregate intervals are stratified bootstrap percentile intervals (soar_core.stats).
+  interpolation (no extrapolation); learning-curve bands are 95% percentile-bootstrap intervals
+  of the seed mean (seeds resampled; none below 3 seeds), after an optional moving average
+  (``smooth``, soar_core.report_figures); aggregate intervals are stratified bootstrap percentile
+  intervals (soar_core.stats).
 * Sample efficiency: target = the baseline's final normalised return (last point of its
   seed-mean curve, or of the across-env average for ``all``); steps = first crossing with linear
   interpolation between evaluations. The ``--threshold`` variant (target = threshold on the
@@ -58,7 +60,7 @@ from soar_core.report_data import (
     load_scores,
 )
 from soar_core.report_figures import _fmt_steps as _fmt_steps  # re-exported (tests use it)
-from soar_core.report_figures import draw_figures
+from soar_core.report_figures import draw_figures, figure_captions
 from soar_core.report_reference import (
     paper_only_frame,
     reference_curves,
@@ -430,6 +432,7 @@ def _write_report_md(
     threshold: float,
     notes: list[str],
     load_warnings: list[str],
+    figure_text: dict[str, str] | None = None,
 ) -> Path:
     mode = data.mode
     mode_desc = {
@@ -507,6 +510,8 @@ def _write_report_md(
             "optimism rule; the dotted line is the expert value.",
         ),
     }
+    for key, sentence in (figure_text or {}).items():  # captions that depend on the options
+        captions[key] = (captions[key][0], sentence)
     md += ["## Figures", ""]
     if not any(figures.values()):
         md += ["_No figure could be drawn from these results._", ""]
@@ -592,7 +597,7 @@ def _write_empty(out: Path, inputs: Sequence[Path], warnings: list[str], mode: s
 def build_report(
     inputs: Sequence[Path],
     out: Path,
-    normalize: str = "d4rl",
+    normalize: str | None = None,
     threshold: float = 0.9,
     scores_file: Path | None = None,
     expert_dir: Path = Path("expert_data"),
@@ -601,16 +606,20 @@ def build_report(
     reference: str | Path | None = None,
     envs: Sequence[str] | None = None,
     algos: Sequence[str] | None = None,
+    smooth: int | None = None,
 ) -> ReportSummary:
     """Write report.md, tables/*.csv and figures/*.{png,pdf} under ``out``.
 
     `reference` (`paper` or a table in its format) draws the matching reference curve beside
     each of ours and writes tables/vs_reference.csv; with no inputs, the reference's own runs
     are reported (its main grid), normalised by its experts. `envs` / `algos` filter the rows.
+    `normalize=None` is d4rl for the tables with learning curves on raw returns; a named
+    normalisation draws them normalised too. `smooth`: moving-average window of the curves in
+    evaluations (0 = raw, None = a default for the curves' length).
     Raises ValueError (one line) for impossible options; bad or partial data never raises:
     it is described in report.md and in ``summary.warnings``.
     """
-    mode = str(normalize).lower()
+    mode = str(normalize or "d4rl").lower()
     if mode not in NORMALIZATIONS:
         raise ValueError(f"unknown normalization {normalize!r}; choose one of d4rl, expert")
     try:
@@ -622,6 +631,8 @@ def build_report(
     if int(n_boot) < 1:
         raise ValueError(f"n_boot must be at least 1, got {n_boot}")
     n_boot = int(n_boot)
+    if smooth is not None and int(smooth) < 0:
+        raise ValueError(f"smooth must be 0 (raw) or a number of evaluations, got {smooth}")
     out = Path(out)
     inputs = [Path(p) for p in inputs]
     out.mkdir(parents=True, exist_ok=True)
@@ -685,8 +696,9 @@ def build_report(
         summary.tables["vs_reference"] = path
         tables["vs_reference"] = vs
         vs_lines = sentences(vs) or ["No run here has a matching reference configuration."]
+    normalized = normalize is not None
     figures = draw_figures(data, final, poi, abl, out / "figures", n_boot, seed, warnings,
-                           refcurves)
+                           refcurves, smooth=smooth, normalized=normalized)
 
     load_warnings = list(warnings)
     notes = _missing_notes(data, se, th)
@@ -697,7 +709,8 @@ def build_report(
         notes.append("fewer than 3 seeds, so their intervals are not meaningful: "
                      + ", ".join(few))
     summary.report_md = _write_report_md(
-        out, data, inputs, tables, figures, threshold, notes, load_warnings
+        out, data, inputs, tables, figures, threshold, notes, load_warnings,
+        figure_captions(data, smooth, normalized),
     )
     if vs_lines:
         text = summary.report_md.read_text() + (

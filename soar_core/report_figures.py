@@ -1,5 +1,19 @@
-"""Figures of `soar report`: palette and line styles, axis/legend helpers and one ``_fig_*``
-function per figure, each saved as PNG and PDF; ``draw_figures`` draws them all.
+"""Figures of `soar report`: palette and line styles, bands and smoothing, layout helpers and one
+``*_figure`` builder per figure (returning the matplotlib ``Figure``, so tests can read its
+lines), each saved as PNG and PDF by ``draw_figures``.
+
+Choices, following rliable, seaborn and the figures of RL papers:
+
+* colour: one Okabe-Ito hue per base method; ``X+soar`` the same hue darker with its own dashes;
+  further variants of one method (critic reward, L, sigma...) a sibling hue, another marker and
+  another dash; the paper's curves one grey per method.
+* bands: 95% percentile bootstrap interval of the seed mean (resampling seeds; per env, so the
+  bootstrap is stratified in the across-env average). A percentile band of a mean never leaves
+  the range of the seeds' values, unlike a t band from 3 seeds. Fewer than 3 seeds: each seed
+  as a thin line and no band.
+* smoothing: a centred moving average over K evaluations of each seed before the mean and the
+  band (``--smooth K``; default about a twentieth of the curve; 0 = raw), the raw seed mean
+  drawn faint behind.
 
 Uses matplotlib through ``Figure`` objects on the Agg canvas (no pyplot state), so a report
 can be drawn on a machine without a display, torch or gymnasium.
@@ -7,9 +21,12 @@ can be drawn on a machine without a display, torch or gymnasium.
 
 from __future__ import annotations
 
+import colorsys
+import dataclasses
 import math
 import os
 import tempfile
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -23,35 +40,43 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from soar_core import stats
-from soar_core.reference import LABEL as REFERENCE_LABEL
 from soar_core.report_data import (
     _FILE_MODE,
+    CONFIG_AXES,
     TABULAR_ENV,
     _curve_matrix,
     _Data,
     _env_average_parts,
     _fmt_num,
     _interp_rows,
-    _t_band,
 )
 
 FIGURE_BOOT = 1000  # bootstrap replicates for figure bands (tables use n_boot)
+MIN_BAND_SEEDS = 3  # below this a band means little: seeds are drawn one by one instead
 # Okabe-Ito, a colour-blind-safe palette (yellow and black last: weakest on white / reserved).
 PALETTE = (
     "#0072B2", "#E69F00", "#009E73", "#D55E00", "#56B4E9", "#CC79A7", "#F0E442", "#000000",
 )  # fmt: skip
-SOAR_STYLES = ("--", "-.", ":", (0, (5, 1, 1, 1)))
-PLAIN_STYLES = ("-", (0, (1, 1)), (0, (3, 1, 1, 1, 1, 1)))  # variants of a base method
+PLAIN_STYLES = ("-", (0, (1, 1.2)), (0, (4, 1.5, 1, 1.5, 1, 1.5)), (0, (6, 2)))
+SOAR_STYLES = ("--", "-.", (0, (1, 1.5, 4, 1.5)), (0, (8, 2, 2, 2)))
+PLAIN_MARKERS = ("o", "^", "v", "P")
+SOAR_MARKERS = ("s", "D", "X", "*")
+PAPER_GREYS = ("0.55", "0.25", "0.7", "0.4")
+SOAR_DARKEN = 0.62  # X+soar: X's colour times this
+VARIANT_HUE_SHIFT = (0.0, -0.07, 0.07, -0.12)  # hue turns: variant k of a method, a sibling hue
+SMOOTH_FRACTION = 20  # default window: about 1/20 of the longest curve's evaluations, odd
 RC = {
     "font.size": 8,
     "axes.titlesize": 9,
     "axes.labelsize": 8,
-    "legend.fontsize": 6.5,
+    "legend.fontsize": 7,
     "xtick.labelsize": 7,
     "ytick.labelsize": 7,
     "axes.spines.top": False,
     "axes.spines.right": False,
+    "axes.grid": True,
+    "grid.color": "0.92",
+    "grid.linewidth": 0.6,
     "pdf.fonttype": 42,
 }
 
@@ -96,42 +121,81 @@ def _fmt_steps(x: float, _pos: Any = None) -> str:
 # ----------------------------------------------------------------------------- styling
 
 
-def _darker(color: str, factor: float = 0.65) -> tuple[float, float, float]:
+def _darker(color: Any, factor: float = SOAR_DARKEN) -> tuple[float, float, float]:
     r, g, b = matplotlib.colors.to_rgb(color)
     return (r * factor, g * factor, b * factor)
 
 
+def _sibling(color: str, k: int) -> tuple[float, float, float]:
+    """Variant k of a method: its hue turned a little (and lightened), so variants of one base
+    stay recognisably that base yet differ in colour, not only in dashes."""
+    if k == 0:
+        return matplotlib.colors.to_rgb(color)
+    h, lig, s = colorsys.rgb_to_hls(*matplotlib.colors.to_rgb(color))
+    shift = VARIANT_HUE_SHIFT[k % len(VARIANT_HUE_SHIFT)] or 0.1 * k
+    lig = min(0.6, lig + 0.04 * ((k + 1) // 2))
+    return colorsys.hls_to_rgb((h + shift) % 1.0, lig, s)
+
+
 def _styles(data: _Data) -> dict[str, dict[str, Any]]:
-    """Colour per BASE method; X solid, X+soar the same hue darker and dashed; further variants
-    of one of them (another critic reward, another L...) get the next line style."""
+    """Per method: colour (hue per base; X+soar darker), line style and marker.
+
+    The k-th variant of X (methods of one base and soar flag, in ``data.methods`` order) gets a
+    sibling hue, the k-th marker and the k-th dash; X+soar's k-th variant is X's k-th colour
+    darker, so ``X [env]`` and ``X+soar [env]`` read as a pair.
+    """
     out = {}
-    soar_seen: dict[str, int] = {}
-    plain_seen: dict[str, int] = {}
+    seen: dict[tuple[str, bool], int] = {}
     for m in data.methods:
-        base = data.info[m]["base"]
-        color = PALETTE[data.bases.index(base) % len(PALETTE)]
-        if data.info[m]["soar"]:
-            k = soar_seen.get(base, 0)
-            soar_seen[base] = k + 1
-            out[m] = {
-                "color": _darker(color),
-                "linestyle": SOAR_STYLES[k % len(SOAR_STYLES)],
-                "marker": "s",
-            }
-        else:  # variants of one base method (e.g. env- and learned-reward critics) differ too
-            k = plain_seen.get(base, 0)
-            plain_seen[base] = k + 1
+        base, soar = data.info[m]["base"], bool(data.info[m]["soar"])
+        k = seen.get((base, soar), 0)
+        seen[(base, soar)] = k + 1
+        color = _sibling(PALETTE[data.bases.index(base) % len(PALETTE)], k)
+        if soar:
+            out[m] = {"color": _darker(color), "linestyle": SOAR_STYLES[k % len(SOAR_STYLES)],
+                      "marker": SOAR_MARKERS[k % len(SOAR_MARKERS)], "variant": k}
+        else:
             out[m] = {"color": color, "linestyle": PLAIN_STYLES[k % len(PLAIN_STYLES)],
-                      "marker": "o"}
+                      "marker": PLAIN_MARKERS[k % len(PLAIN_MARKERS)], "variant": k}
     return out
 
 
-def _grid_shape(n: int, max_cols: int = 3) -> tuple[int, int]:
-    cols = min(max_cols, n)
-    return math.ceil(n / cols), cols
+def legend_labels(data: _Data) -> dict[str, str]:
+    """Method label for legends, naming every config field in which variants of one algorithm
+    differ: a label that leaves a field at its default (soar's learned-reward critics carry no
+    tag) gets it, so two variants never read as one method."""
+    df = data.df
+    out = {m: m for m in data.methods}
+    for _algo, g in df.groupby("algo", sort=False):
+        methods = [m for m in dict.fromkeys(g["method"]) if m in out]
+        if len(methods) < 2:
+            continue
+        for col, sym in CONFIG_AXES:
+            if col not in g.columns:
+                continue
+            vals = {m: set(g.loc[g["method"] == m, col].dropna().astype(str)) for m in methods}
+            if len(set().union(*vals.values())) < 2:
+                continue
+            for m in methods:
+                if len(vals[m]) != 1:
+                    continue
+                (v,) = vals[m]
+                if col == "critic_reward":
+                    if "critics]" not in out[m] and "critic reward" not in out[m]:
+                        out[m] += f" [{v}-reward critics]"
+                elif f"{sym}=" not in out[m]:
+                    try:
+                        v = _fmt_num(float(v))
+                    except ValueError:
+                        pass
+                    out[m] += f" ({sym}={v})"
+    return out
 
 
-# ----------------------------------------------------------------------------- figures
+def _wrap(label: str, width: int = 30) -> str:
+    """Long labels on several lines (break at spaces, never inside a method name)."""
+    return "\n".join(textwrap.wrap(label, width, break_long_words=False,
+                                   break_on_hyphens=False)) or label
 
 
 def _n_label(counts: Sequence[int]) -> str:
@@ -139,203 +203,420 @@ def _n_label(counts: Sequence[int]) -> str:
     return f"n={lo}" if lo == hi else f"n={lo}–{hi}"
 
 
-def _shared_legend(fig: Figure, entries: dict[str, Any], title: str | None = None) -> None:
-    """One legend right of all panels: colours are the same in every panel, and a legend
-    inside small panels hides the curves."""
-    if entries:
-        fig.legend(list(entries.values()), list(entries.keys()), loc="center left",
-                   bbox_to_anchor=(1.0, 0.5), frameon=False, title=title)  # fmt: skip
+# ----------------------------------------------------------------------------- layout
+
+
+def grid_shape(n: int) -> tuple[int, int]:
+    """(rows, cols) for n panels: as square as reads well, at most 4 columns; 4 envs are 2x2."""
+    cols = {1: 1, 2: 2, 3: 3, 4: 2, 5: 3, 6: 3, 7: 4, 8: 4, 9: 3}.get(n, 4)
+    return math.ceil(n / cols), cols
+
+
+def _panels(n: int, panel_w: float = 3.2, panel_h: float = 2.5
+            ) -> tuple[Figure, list[Any], list[Any]]:
+    """A figure with exactly n axes on a grid (no empty panels); the spare grid cells are
+    returned so the shared legend can sit in them."""
+    rows, cols = grid_shape(n)
+    fig = _new_figure(panel_w * cols, panel_h * rows)
+    gs = fig.add_gridspec(rows, cols)
+    cells = [gs[i // cols, i % cols] for i in range(rows * cols)]
+    axes = [fig.add_subplot(c) for c in cells[:n]]
+    return fig, axes, cells[n:]
+
+
+def _shared_legend(fig: Figure, entries: dict[str, Any], spare: Sequence[Any] = (),
+                   title: str | None = None, ncol: int | None = None) -> None:
+    """One legend for all panels (colours are the same in every panel): in the grid's spare
+    cells when there are any, else centred below the panels. Call after tight_layout."""
+    if not entries:
+        return
+    if spare:
+        box = spare[0].get_position(fig)
+        right = spare[-1].get_position(fig)
+        fig.legend(list(entries.values()), list(entries.keys()), loc="center",
+                   bbox_to_anchor=(box.x0, box.y0, right.x1 - box.x0, box.height),
+                   frameon=False, title=title, ncol=1)
+        return
+    width = fig.get_figwidth()
+    longest = max(len(k) for k in entries)
+    ncol = ncol or max(1, min(len(entries), int(width / max(1.2, 0.045 * longest + 0.6))))
+    fig.legend(list(entries.values()), list(entries.keys()), loc="upper center",
+               bbox_to_anchor=(0.5, 0.0), frameon=False, title=title, ncol=ncol)
 
 
 def _steps_axis(ax: Any) -> None:
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_fmt_steps))
 
 
-def _fig_learning_curves(data: _Data, out: Path,
-                         refcurves: dict[tuple[str, str], pd.DataFrame] | None = None
-                         ) -> list[Path]:
-    """(a) one panel per env: raw seed-mean return with a 95% t band, n seeds in the legend;
-    with `refcurves`, the matching reference curve (mean +- std) beside each, in thin grey."""
+# ----------------------------------------------------------------------------- curves
+
+
+def smooth_values(values: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving average over k evaluations (k <= 1: a copy); at the ends the mean of the
+    evaluations the window holds, so a curve keeps its first and last step without padding.
+    NaN evaluations are skipped, not spread."""
+    v = np.asarray(values, dtype=float)
+    if k <= 1 or v.size < 2:
+        return v.copy()
+    ok = np.isfinite(v)
+    kernel = np.ones(int(k))
+    num = np.convolve(np.where(ok, v, 0.0), kernel, mode="same")
+    den = np.convolve(ok.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
+def resolve_smooth(data: _Data, smooth: int | None) -> int:
+    """The window actually used: ``smooth`` when given (0 and 1 = raw), else an odd window of
+    about 1/20 of the longest non-tabular curve (curves of fewer than 20 evaluations stay raw)."""
+    if smooth is not None:
+        if int(smooth) < 0:
+            raise ValueError(f"smooth must be 0 (raw) or a number of evaluations, got {smooth}")
+        return int(smooth) if int(smooth) > 1 else 0
+    n = max((r.steps.size for (e, _, _), r in data.runs.items() if e != TABULAR_ENV), default=0)
+    k = 2 * (n // SMOOTH_FRACTION) + 1
+    return k if k > 1 else 0
+
+
+def _smoothed(data: _Data, k: int) -> _Data:
+    """A view of ``data`` whose runs are smoothed over k evaluations (tabular runs untouched)."""
+    if k <= 1:
+        return data
+    runs = {key: r if r.env == TABULAR_ENV else dataclasses.replace(
+        r, raw=smooth_values(r.raw, k), score=smooth_values(r.score, k))
+        for key, r in data.runs.items()}  # fmt: skip
+    return dataclasses.replace(data, runs=runs)
+
+
+def bootstrap_reps(matrix: np.ndarray, n_boot: int, rng: np.random.Generator) -> np.ndarray:
+    """(n_boot, G) seed means from resampling the rows (seeds) of ``matrix`` (n, G) with
+    replacement; NaN (a seed without an evaluation there) is left out of that column's mean."""
+    present = np.isfinite(matrix)
+    x = np.where(present, matrix, 0.0)
+    n = matrix.shape[0]
+    counts = rng.multinomial(n, np.full(n, 1.0 / n), size=n_boot).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (counts @ x) / (counts @ present)
+
+
+def bootstrap_band(matrix: np.ndarray, n_boot: int = FIGURE_BOOT, seed: int = 0,
+                   alpha: float = 0.05
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Seed mean and its 95% percentile-bootstrap band per column, and the seeds per column.
+
+    Columns with fewer than ``MIN_BAND_SEEDS`` seeds get no band (NaN). A percentile interval of
+    resampled means lies within [min, max] of the column's values, so the band is bounded.
+    """
+    n = np.sum(np.isfinite(matrix), axis=0)
+    with np.errstate(invalid="ignore"):
+        mean = np.where(n > 0, np.nansum(matrix, axis=0) / np.maximum(n, 1), np.nan)
+    lo = np.full(matrix.shape[1], np.nan)
+    hi = lo.copy()
+    cols = n >= MIN_BAND_SEEDS
+    if cols.any():
+        reps = bootstrap_reps(matrix[:, cols], n_boot, np.random.default_rng(seed))
+        lo[cols], hi[cols] = np.nanquantile(reps, [alpha / 2, 1 - alpha / 2], axis=0)
+    return mean, lo, hi, n
+
+
+def _value_label(data: _Data, env: str, normalized: bool) -> str:
+    norm = data.norms[env]
+    if normalized and norm.scored:
+        return f"{norm.label}-normalised return"
+    return "return (raw)"
+
+
+def _smooth_note(k: int, faint: bool = True) -> str:
+    if k <= 1:
+        return "raw, unsmoothed"
+    return f"moving average over {k} evaluations" + (" (raw mean faint)" if faint else "")
+
+
+def learning_curves_figure(data: _Data,
+                           refcurves: dict[tuple[str, str], pd.DataFrame] | None = None,
+                           smooth: int = 0, normalized: bool = False) -> Figure | None:
+    """(a) one panel per env: seed mean of the (smoothed) deterministic return with a 95%
+    bootstrap band, or thin seed lines below 3 seeds; the raw mean faint behind when smoothed;
+    with ``refcurves`` the paper's curve of the same configuration, one grey per method."""
     envs = data.envs(tabular=False)
     if not envs:
-        return []
-    styles = _styles(data)
-    rows, cols = _grid_shape(len(envs))
-    fig = _new_figure(2.5 * cols, 2.1 * rows + 0.3)
-    axes = fig.subplots(rows, cols, squeeze=False)
-    for ax in axes.ravel()[len(envs) :]:
-        ax.set_visible(False)
+        return None
+    value = "score" if normalized else "raw"
+    styles, labels = _styles(data), legend_labels(data)
+    sm = _smoothed(data, smooth)
+    # one env: a figure-sized axes with the legend below, not a small one in a wide canvas
+    fig, axes, spare = _panels(len(envs), *((5.2, 3.4) if len(envs) == 1 else (3.2, 2.5)))
     handles: dict[str, Any] = {}
     counts: dict[str, list[int]] = {}
     ref: dict[str, Any] = {}
-    for ax, env in zip(axes.ravel(), envs, strict=False):
-        for m in data.methods_in(env):
-            runs = data.group(env, m)
-            grid, mat = _curve_matrix(runs, common=False, value="raw")
+    greys: dict[str, str] = {}
+    lines: dict[str, Any] = {}
+    for ax, env in zip(axes, envs, strict=True):
+        norm = data.norms[env] if normalized else None
+        drawn_ref: set[tuple] = set()
+        top = float(data.df.loc[data.df["env"] == env, "step"].max())
+        methods = data.methods_in(env)
+        for m in methods:
+            runs = sm.group(env, m)
+            grid, mat = _curve_matrix(runs, common=False, value=value)
             if not grid.size:
                 continue
-            mean, lo, hi, _ = _t_band(mat)
             st = styles[m]
-            (line,) = ax.plot(grid, mean, color=st["color"], ls=st["linestyle"], lw=1.3)
-            ax.fill_between(grid, lo, hi, color=st["color"], alpha=0.15, lw=0)
+            mean, lo, hi, n = bootstrap_band(mat, seed=len(handles))
+            kw = {"color": st["color"], "ls": st["linestyle"]}
+            if smooth > 1:
+                _, raw_mat = _curve_matrix(data.group(env, m), common=False, value=value)
+                raw_mean = np.nanmean(raw_mat, axis=0) if raw_mat.size else raw_mat
+                ax.plot(grid, raw_mean, color=st["color"], lw=0.6, alpha=0.3, zorder=1,
+                        gid=f"raw|{m}")
+            if len(runs) < MIN_BAND_SEEDS and len(runs) > 1:
+                for r, row in zip(runs, mat, strict=True):
+                    ax.plot(grid, row, color=st["color"], ls=st["linestyle"], lw=0.6, alpha=0.7,
+                            zorder=2, gid=f"seed|{m}|{r.seed}")
+            elif np.isfinite(lo).any():
+                ax.fill_between(grid, lo, hi, where=np.isfinite(lo), color=st["color"],
+                                alpha=0.14, lw=0, zorder=1, gid=f"band|{m}")
+            every = max(1, grid.size // 6)
+            (line,) = ax.plot(grid, mean, **kw, lw=1.5, zorder=3, marker=st["marker"], ms=3.5,
+                              markevery=(min(grid.size - 1, st["variant"] * max(1, every // 3)),
+                                         every), gid=f"mean|{m}")  # fmt: skip
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
             rc = (refcurves or {}).get((env, m))
-            if rc is not None and len(rc):  # over our steps (and a little more), not beyond
-                rc = rc[rc["step"] <= 1.15 * float(data.df.loc[data.df["env"] == env, "step"].max())]
-                (rline,) = ax.plot(rc["step"], rc["mean"], color="0.45", lw=0.8, ls=st["linestyle"])
-                sd = rc["std"].fillna(0.0)
-                ax.fill_between(rc["step"], rc["mean"] - sd, rc["mean"] + sd, color="0.5",
-                                alpha=0.10, lw=0)
-                ref.setdefault(REFERENCE_LABEL, rline)
+            if rc is None or not len(rc):
+                continue
+            rc = rc[rc["step"] <= 1.15 * top]  # over our steps (and a little more), not beyond
+            key = (tuple(rc["step"]), tuple(rc["mean"]))
+            if key in drawn_ref:
+                continue  # variants of one method share the paper's curve: drawn once
+            drawn_ref.add(key)
+            algo = str(data.info[m]["algo"])
+            name = f"paper: {algo}"
+            if name in lines and lines[name] != key:
+                name = f"paper: {labels[m]}"
+            lines[name] = key
+            grey = greys.setdefault(name, PAPER_GREYS[len(greys) % len(PAPER_GREYS)])
+            x = rc["step"].to_numpy(float)
+            mu = smooth_values(rc["mean"].to_numpy(float), smooth)
+            sd = smooth_values(rc["std"].fillna(0.0).to_numpy(float), smooth)
+            if norm is not None:
+                mu, sd = norm(mu), sd / norm.scale
+            (rline,) = ax.plot(x, mu, color=grey, lw=1.1,
+                               ls="--" if data.info[m]["soar"] else "-", zorder=2,
+                               gid=f"paper|{name}")
+            ax.fill_between(x, mu - sd, mu + sd, color=grey, alpha=0.06, lw=0, zorder=0,
+                            gid=f"paperband|{name}")
+            ref.setdefault(name + " (mean ± std)", rline)
         if env in data.scores:
             e, r = data.scores[env]
-            ref["expert"] = ax.axhline(e, color="0.35", ls=":", lw=0.9)
+            f = norm if norm is not None else (lambda v: v)
+            ref["expert"] = ax.axhline(float(f(e)), color="0.2", ls=":", lw=0.9, zorder=0)
             if math.isfinite(r):
-                ref["random"] = ax.axhline(r, color="0.65", ls=":", lw=0.9)
+                ref["random"] = ax.axhline(float(f(r)), color="0.6", ls=":", lw=0.9, zorder=0)
         ax.set_title(env)
         ax.set_xlabel("policy-phase env steps")
-        ax.set_ylabel("return (raw)")
+        ax.set_ylabel(_value_label(data, env, normalized))
         _steps_axis(ax)
-    entries = {f"{m} ({_n_label(counts[m])})": handles[m] for m in data.methods if m in handles}
+    entries = {f"{labels[m]} ({_n_label(counts[m])})": handles[m] for m in data.methods
+               if m in handles}
     entries.update(ref)
-    fig.suptitle("Learning curves: seed mean, 95% t band over seeds (raw deterministic return)")
+    few = any(min(c) < MIN_BAND_SEEDS for c in counts.values())
+    fig.suptitle("Learning curves: seed mean, 95% bootstrap CI of the mean"
+                 + ("; thin lines = seeds where n < 3" if few else "")
+                 + f"\n{_smooth_note(smooth)}", fontsize=8.5)
     fig.tight_layout()
-    _shared_legend(fig, entries, title="method (seeds)")
-    return _save_figure(fig, out / "learning_curves")
+    _shared_legend(fig, entries, spare, title="method (seeds)")
+    return fig
 
 
-def _fig_average(data: _Data, out: Path, n_boot: int, seed: int) -> list[Path]:
-    """(b) across-env average of normalised return vs step (paper Figure 1 style)."""
-    scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
-    if not scored:
-        return []
-    styles = _styles(data)
-    fig = _new_figure(3.6, 2.6)
-    ax = fig.subplots()
-    rng = np.random.default_rng(seed)
-    entries: dict[str, Any] = {}
+def _average_env_set(data: _Data, smooth_data: _Data, scored: list[str]
+                     ) -> tuple[list[str], dict[str, Any], list[str]]:
+    """Envs of the across-env average, the methods drawn (their parts) and those left out.
+
+    The average is over one env set for every method drawn: all envs with scores when some
+    method covers them all, else the largest set most methods share. A method that lacks one
+    of them is left out (named in a note), never averaged over fewer envs."""
+    parts = {}
     for m in data.methods:
         envs = [e for e in scored if m in data.methods_in(e)]
-        parts = _env_average_parts(data, m, envs)
-        if parts is None:
-            continue
-        grid, mats, used = parts
+        p = _env_average_parts(smooth_data, m, envs)
+        if p is not None:
+            parts[m] = p
+    if not parts:
+        return [], {}, []
+    cover = {m: set(p[2]) for m, p in parts.items()}
+    best = max(cover.values(),
+               key=lambda s: (sum(s <= c for c in cover.values()), len(s)))  # fmt: skip
+    env_set = [e for e in scored if e in best]
+    if any(c >= set(scored) for c in cover.values()):
+        env_set = scored
+    drawn = {}
+    for m, c in cover.items():
+        if set(env_set) <= c:
+            drawn[m] = _env_average_parts(smooth_data, m, env_set)
+    left = [m for m in data.methods if m in cover and m not in drawn]
+    return env_set, drawn, left
+
+
+def average_figure(data: _Data, n_boot: int, seed: int, smooth: int = 0,
+                   notes: list[str] | None = None) -> Figure | None:
+    """(b) across-env average of normalised return vs step (paper Figure 1 style), with a
+    stratified bootstrap band (seeds resampled within each env)."""
+    scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
+    if not scored:
+        return None
+    styles, labels = _styles(data), legend_labels(data)
+    env_set, drawn, left = _average_env_set(data, _smoothed(data, smooth), scored)
+    if not drawn:
+        return None
+    rng = np.random.default_rng(seed)
+    fig = _new_figure(4.2, 3.0)
+    ax = fig.subplots()
+    entries: dict[str, Any] = {}
+    for m, (grid, mats, _used) in drawn.items():
         mean = np.mean([mt.mean(axis=0) for mt in mats], axis=0)
-        boot = np.mean(
-            [stats.bootstrap_mean_curves(mt, min(n_boot, FIGURE_BOOT), rng) for mt in mats], axis=0
-        )
-        lo, hi = np.quantile(boot, [0.025, 0.975], axis=0)
         st = styles[m]
         n = sum(mt.shape[0] for mt in mats)
-        (line,) = ax.plot(grid, mean, color=st["color"], ls=st["linestyle"], lw=1.4)
-        ax.fill_between(grid, lo, hi, color=st["color"], alpha=0.15, lw=0)
-        entries[f"{m} ({len(used)} env, {n} runs)"] = line
-    if not entries:
-        return []
-    entries["expert"] = ax.axhline(1.0, color="0.35", ls=":", lw=0.9)
+        if min(mt.shape[0] for mt in mats) >= MIN_BAND_SEEDS:
+            boot = np.mean([bootstrap_reps(mt, min(n_boot, FIGURE_BOOT), rng) for mt in mats],
+                           axis=0)
+            lo, hi = np.quantile(boot, [0.025, 0.975], axis=0)
+            ax.fill_between(grid, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
+        every = max(1, grid.size // 6)
+        (line,) = ax.plot(grid, mean, color=st["color"], ls=st["linestyle"], lw=1.5,
+                          marker=st["marker"], ms=3.5, markevery=every, gid=f"mean|{m}")
+        entries[f"{labels[m]} ({n} runs)"] = line
+    entries["expert"] = ax.axhline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlabel("policy-phase env steps")
-    ax.set_ylabel(f"mean normalised return ({data.mode})")
-    ax.set_title("Average over envs with scores\n(common grid up to the shortest env; 95% band)")
+    ax.set_ylabel(f"mean {data.mode}-normalised return")
+    ax.set_title(_wrap(f"Average over {len(env_set)} env(s): {', '.join(env_set)}", 70)
+                 + f"\n95% stratified bootstrap CI; {_smooth_note(smooth, faint=False)}",
+                 fontsize=8)
     _steps_axis(ax)
+    note = None
+    if left:  # named where the reader looks for the methods: as the legend's title
+        note = "left out (not run on every env above): " + ", ".join(labels[m] for m in left)
+        if notes is not None:
+            notes.append(f"across-env average figure: {note}")
     fig.tight_layout()
-    _shared_legend(fig, entries)
-    return _save_figure(fig, out / "average_normalized")
+    _shared_legend(fig, entries, ncol=1, title=_wrap(note, 60) if note else None)
+    if note:
+        fig.legends[0].get_title().set_gid("left-out")
+    return fig
 
 
 def _interval_panel(ax: Any, labels: list[str], pts, lows, highs, colors, markers) -> None:
     y = np.arange(len(labels))[::-1]
     for yi, p, lo, hi, c, mk in zip(y, pts, lows, highs, colors, markers, strict=True):
         ax.plot([lo, hi], [yi, yi], color=c, lw=3.5, alpha=0.55, solid_capstyle="butt")
-        ax.plot([p], [yi], marker=mk, color=c, ms=4.5, mec="white", mew=0.5, ls="none")
+        ax.plot([p], [yi], marker=mk, color=c, ms=5, mec="white", mew=0.5, ls="none")
     ax.set_yticks(y)
     ax.set_yticklabels(labels)
     ax.set_ylim(-0.7, len(labels) - 0.3)
-    ax.grid(axis="x", color="0.9", lw=0.6)
+    ax.grid(axis="y", visible=False)
 
 
-def _fig_iqm(data: _Data, final: pd.DataFrame, out: Path) -> list[Path]:
-    """(c) IQM and mean of final normalised scores over envs with stratified-bootstrap CIs."""
+def _rows_height(labels: Sequence[str]) -> float:
+    return 0.9 + sum(0.16 + 0.12 * lab.count("\n") for lab in labels)
+
+
+def iqm_figure(data: _Data, final: pd.DataFrame) -> Figure | None:
+    """(c) IQM of final normalised scores over envs with stratified-bootstrap CIs."""
     agg = final[final["env"] == "all"]
     if agg.empty:
-        return []
-    styles = _styles(data)
+        return None
+    styles, names = _styles(data), legend_labels(data)
     scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
     methods = [m for m in data.methods if m in set(agg["method"])]
     agg = agg.set_index("method").loc[methods]
     n_env = {m: sum(m in data.methods_in(e) for e in scored) for m in methods}
-    labels = [f"{m} ({n_env[m]} env)" for m in methods]
-    fig = _new_figure(5.2, 0.8 + 0.28 * len(methods))
+    labels = [_wrap(f"{names[m]} ({n_env[m]}\u00a0env)", 40) for m in methods]  # nbsp: kept whole
+    fig = _new_figure(5.0, _rows_height(labels))
     ax = fig.subplots()
     _interval_panel(
         ax, labels, agg["iqm"], agg["ci_low"], agg["ci_high"],
         [styles[m]["color"] for m in methods], [styles[m]["marker"] for m in methods],
     )  # fmt: skip
-    ax.axvline(1.0, color="0.35", ls=":", lw=0.9)
+    ax.axvline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlabel(f"IQM of final score ({data.mode}-normalised; 1 = expert)")
     ax.set_title("Final-score IQM, 95% stratified bootstrap CI")
     fig.tight_layout()
-    return _save_figure(fig, out / "final_iqm")
+    return fig
 
 
-def _fig_profiles(data: _Data, out: Path, n_boot: int, seed: int) -> list[Path]:
+def profile_taus(per: dict[str, list[np.ndarray]], n: int = 101) -> np.ndarray:
+    """tau grid from the data: the range of all final scores, 5% margin on each side."""
+    allv = np.concatenate([np.concatenate(ts) for ts in per.values()])
+    lo, hi = float(np.min(allv)), float(np.max(allv))
+    pad = 0.05 * (hi - lo) if hi > lo else max(0.05, 0.05 * abs(hi))
+    return np.linspace(lo - pad, hi + pad, n)
+
+
+def profile_figure(data: _Data, n_boot: int, seed: int) -> Figure | None:
     """(c') performance profiles: fraction of runs above each normalised final score."""
+    from soar_core import stats
+
     scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
     per = {m: [data.final_scores(e, m) for e in scored if m in data.methods_in(e)]
            for m in data.methods}
     per = {m: [t for t in ts if t.size] for m, ts in per.items()}
     per = {m: ts for m, ts in per.items() if ts}
     if not per:
-        return []
-    top = max(1.2, max(float(np.max(np.concatenate(ts))) for ts in per.values()) * 1.05)
-    taus = np.linspace(0.0, top, 81)
-    styles = _styles(data)
-    fig = _new_figure(4.8, 3.2)
+        return None
+    taus = profile_taus(per)
+    styles, labels = _styles(data), legend_labels(data)
+    fig = _new_figure(4.2, 3.0)
     ax = fig.subplots()
+    entries: dict[str, Any] = {}
     for m, ts in per.items():
         frac, lo, hi = stats.performance_profile(ts, taus, n_boot=n_boot, seed=seed)
         st = styles[m]
-        ax.plot(taus, frac, color=st["color"], ls=st["linestyle"], lw=1.3,
-                label=f"{m} ({sum(t.size for t in ts)} runs)")
-        ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.15, lw=0)
-    ax.axvline(1.0, color="0.35", ls=":", lw=0.9)
+        (line,) = ax.plot(taus, frac, color=st["color"], ls=st["linestyle"], lw=1.4,
+                          marker=st["marker"], ms=3.5, markevery=max(1, taus.size // 6),
+                          gid=f"mean|{m}")  # fmt: skip
+        ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
+        entries[f"{labels[m]} ({sum(t.size for t in ts)} runs)"] = line
+    if taus[0] <= 1.0 <= taus[-1]:
+        entries["expert"] = ax.axvline(1.0, color="0.2", ls=":", lw=0.9)
+    ax.set_xlim(taus[0], taus[-1])
     ax.set_xlabel(f"final score tau ({data.mode}-normalised; 1 = expert)")
     ax.set_ylabel("fraction of runs with score > tau")
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=7)
     ax.set_title("Performance profiles, 95% stratified bootstrap band")
     fig.tight_layout()
-    return _save_figure(fig, out / "performance_profile")
+    _shared_legend(fig, entries, ncol=1)
+    return fig
 
 
-def _fig_poi(data: _Data, poi: pd.DataFrame, out: Path) -> list[Path]:
+def poi_figure(data: _Data, poi: pd.DataFrame) -> Figure | None:
     """(d) P(X+soar > X) over envs, with stratified bootstrap CI; 0.5 = no difference."""
     agg = poi[poi["env"] == "all"]
     if agg.empty:
-        return []
-    styles = _styles(data)
-    labels = [f"P({m} > {b})" for m, b in zip(agg["method"], agg["baseline"], strict=True)]
-    fig = _new_figure(4.6, 0.8 + 0.3 * len(agg))
+        return None
+    styles, names = _styles(data), legend_labels(data)
+    labels = [_wrap(f"P({names.get(m, m)} > {names.get(b, b)})", 34)
+              for m, b in zip(agg["method"], agg["baseline"], strict=True)]
+    fig = _new_figure(4.8, _rows_height(labels))
     ax = fig.subplots()
     _interval_panel(
         ax, labels, agg["poi"], agg["ci_low"], agg["ci_high"],
-        [styles[m]["color"] for m in agg["method"]], ["s"] * len(agg),
+        [styles[m]["color"] for m in agg["method"]], [styles[m]["marker"] for m in agg["method"]],
     )  # fmt: skip
-    ax.axvline(0.5, color="0.35", ls=":", lw=0.9)
+    ax.axvline(0.5, color="0.2", ls=":", lw=0.9)
     ax.set_xlim(-0.02, 1.02)
-    ax.set_xlabel("probability of improvement (final raw return, ties = 1/2; rank-based)")
-    ax.set_title("Probability of improvement of X+soar over X, 95% CI")
+    ax.set_xlabel("probability of improvement (final raw return, ties = 1/2)")
+    ax.set_title("P(X+soar > X), 95% stratified bootstrap CI")
     fig.tight_layout()
-    return _save_figure(fig, out / "probability_of_improvement")
+    return fig
 
 
-def _fig_ablation(data: _Data, abl: pd.DataFrame, out: Path) -> list[Path]:
+def ablation_figures(data: _Data, abl: pd.DataFrame) -> list[tuple[str, Figure]]:
     """(e) final score vs L (critics) and vs sigma (clip, log x), one panel per env.
 
     One line per value of the other axis, drawn only where it has >= 2 points (a sweep); the
     method without SOAR, when present, is a flat reference line.
     """
-    paths: list[Path] = []
+    out: list[tuple[str, Figure]] = []
     styles = _styles(data)
     for axis, xlabel, stem in (
         ("critics", "number of critic pairs L", "ablation_critics"),
@@ -349,25 +630,23 @@ def _fig_ablation(data: _Data, abl: pd.DataFrame, out: Path) -> list[Path]:
         if sub.empty:
             continue
         envs = sorted(sub["env"].unique())
-        rows, cols = _grid_shape(len(envs))
-        fig = _new_figure(2.5 * cols, 2.1 * rows + 0.3)
-        axes = fig.subplots(rows, cols, squeeze=False)
-        for ax in axes.ravel()[len(envs) :]:
-            ax.set_visible(False)
+        fig, axes, spare = _panels(len(envs))
         entries: dict[str, Any] = {}
-        for ax, env in zip(axes.ravel(), envs, strict=False):
+        for ax, env in zip(axes, envs, strict=True):
             for base, g in sub[sub["env"] == env].groupby("base_algo", sort=True):
                 soar_m = [m for m in data.methods if data.info[m]["base"] == base
                           and data.info[m]["soar"]]  # fmt: skip
-                color = styles[soar_m[0]]["color"] if soar_m else "0.3"
+                hue = PALETTE[data.bases.index(base) % len(PALETTE)] if base in data.bases \
+                    else "0.3"
                 for k, (oval, h) in enumerate(g.groupby("_other", sort=True)):
                     h = h.sort_values(axis)
                     lab = f"{base}+soar" + (f" ({sym}={_fmt_num(oval)})" if oval >= 0 else "")
+                    color = _darker(_sibling(hue, k)) if soar_m else "0.3"
                     cont = ax.errorbar(
                         h[axis], h["mean"],
                         yerr=[h["mean"] - h["ci_low"], h["ci_high"] - h["mean"]],
                         color=color, ls=SOAR_STYLES[k % len(SOAR_STYLES)],
-                        marker="sDo^v"[k % 5], ms=3.5, lw=1.1, capsize=2,
+                        marker=SOAR_MARKERS[k % len(SOAR_MARKERS)], ms=3.5, lw=1.1, capsize=2,
                     )  # fmt: skip
                     entries.setdefault(lab, cont)
                 for b in data.methods:
@@ -383,17 +662,17 @@ def _fig_ablation(data: _Data, abl: pd.DataFrame, out: Path) -> list[Path]:
             ax.set_ylabel(f"final score ({data.norms[env].label})")
         fig.suptitle(f"Ablation over {xlabel.split(' (')[0]}: mean over seeds, 95% t CI")
         fig.tight_layout()
-        _shared_legend(fig, entries)
-        paths += _save_figure(fig, out / stem)
-    return paths
+        _shared_legend(fig, entries, spare)
+        out.append((stem, fig))
+    return out
 
 
-def _fig_tabular(data: _Data, out: Path, warnings: list[str]) -> list[Path]:
+def tabular_figure(data: _Data, warnings: list[str]) -> Figure | None:
     """(f) tabular value vs MDP trajectories used (log x): det solid, mixture dashed, per L and
-    optimism rule, seed mean with 95% t band, expert level as a horizontal line."""
+    optimism rule, seed mean with a 95% bootstrap band, expert level as a horizontal line."""
     tab = data.df[data.df["env"] == TABULAR_ENV].copy()
     if tab.empty:
-        return []
+        return None
     xcol = "mdp_trajectories"
     if xcol not in tab.columns or tab[xcol].isna().all():
         warnings.append("tabular rows have no mdp_trajectories column; x axis = iteration k")
@@ -401,7 +680,7 @@ def _fig_tabular(data: _Data, out: Path, warnings: list[str]) -> list[Path]:
     tab[xcol] = pd.to_numeric(tab[xcol], errors="coerce")
     tab = tab[tab[xcol] > 0]
     if tab.empty:
-        return []
+        return None
     if "optimism" in tab.columns:
         tab["rule"] = tab["optimism"].where(tab["optimism"].notna(), "none").astype(str)
     else:
@@ -409,8 +688,7 @@ def _fig_tabular(data: _Data, out: Path, warnings: list[str]) -> list[Path]:
     tab["L"] = tab["critics"].fillna(1)
     rules = sorted(tab["rule"].unique())
     lvals = sorted(tab["L"].unique())
-    fig = _new_figure(2.8 * len(rules), 2.4)
-    axes = fig.subplots(1, len(rules), squeeze=False)[0]
+    fig, axes, spare = _panels(len(rules), 3.0, 2.5)
     expert = data.scores.get(TABULAR_ENV, (float("nan"), float("nan")))
     has_mix = "mixture_return" in tab.columns
     handles: dict[float, Any] = {}
@@ -431,10 +709,12 @@ def _fig_tabular(data: _Data, out: Path, warnings: list[str]) -> list[Path]:
                 if not parts:
                     continue
                 grid = np.unique(np.concatenate([p[0] for p in parts]))
-                mean, lo, hi, _ = _t_band(_interp_rows(parts, grid))
-                (line,) = ax.plot(grid, mean, color=color, ls=ls, lw=1.2)
+                mean, lo, hi, _ = bootstrap_band(_interp_rows(parts, grid))
+                (line,) = ax.plot(grid, mean, color=color, ls=ls, lw=1.2, gid=f"mean|L={lval}")
+                if col == "det_return" and np.isfinite(lo).any():
+                    ax.fill_between(grid, lo, hi, where=np.isfinite(lo), color=color, alpha=0.15,
+                                    lw=0, gid=f"band|L={lval}")
                 if col == "det_return":
-                    ax.fill_between(grid, lo, hi, color=color, alpha=0.15, lw=0)
                     handles.setdefault(lval, line)
                     counts.setdefault(lval, []).append(len(parts))
         if math.isfinite(expert[0]):
@@ -448,14 +728,35 @@ def _fig_tabular(data: _Data, out: Path, warnings: list[str]) -> list[Path]:
         entries["last iterate"] = matplotlib.lines.Line2D([], [], color="0.3", ls="-")
         entries["mixture of iterates"] = matplotlib.lines.Line2D([], [], color="0.3", ls="--")
     entries.update(extra)
-    fig.suptitle("Tabular SOAR-IL (tabular-hard): seed mean, 95% t band")
+    fig.suptitle("Tabular SOAR-IL (tabular-hard): seed mean, 95% bootstrap CI")
     fig.tight_layout()
-    _shared_legend(fig, entries)
-    return _save_figure(fig, out / "tabular")
-
+    _shared_legend(fig, entries, spare)
+    return fig
 
 
 # ----------------------------------------------------------------------------- all figures
+
+
+def figure_captions(data: _Data, smooth: int | None, normalized: bool) -> dict[str, str]:
+    """report.md captions of the figures whose content depends on the options."""
+    k = resolve_smooth(data, smooth)
+    how = (f"each seed smoothed by a centred moving average over {k} evaluations (`--smooth "
+           f"{k}`; the raw seed mean is drawn faint behind)" if k > 1
+           else "raw evaluations (no smoothing; `--smooth K` averages over K evaluations)")
+    scale = f"{data.mode}-normalised" if normalized else "raw (`--normalize` draws them normalised)"
+    return {
+        "learning_curves": (
+            f"Deterministic return per env, {scale}: seed mean with a 95% bootstrap interval of "
+            f"the mean (seeds resampled), {how}; methods with fewer than {MIN_BAND_SEEDS} seeds "
+            "are drawn seed by seed without a band. n = seeds in the legend; dotted lines are "
+            "the expert and random scores; grey lines, where present, are the paper's curves "
+            "(mean +- std of its seeds, same smoothing)."),
+        "average_normalized": (
+            f"Mean over envs of the {data.mode}-normalised seed-mean return, each method over the "
+            "same envs (methods not run on all of them are left out and named), on a common step "
+            "grid up to the shortest env (paper Figure 1 style), with a 95% stratified bootstrap "
+            f"band; {how}."),
+    }
 
 
 def draw_figures(
@@ -468,17 +769,30 @@ def draw_figures(
     seed: int,
     warnings: list[str],
     refcurves: dict[tuple[str, str], pd.DataFrame] | None = None,
+    smooth: int | None = None,
+    normalized: bool = False,
 ) -> dict[str, list[Path]]:
-    """Draw every figure the results allow into ``fig_dir``; report.md key -> saved paths."""
+    """Draw every figure the results allow into ``fig_dir``; report.md key -> saved paths.
+    ``smooth``: evaluations per moving-average window (None: the default for the curves'
+    length); ``normalized``: learning curves on the normalised scale."""
+    k = resolve_smooth(data, smooth)
+
+    def save(fig: Figure | None, stem: str) -> list[Path]:
+        return _save_figure(fig, fig_dir / stem) if fig is not None else []
+
     figures: dict[str, list[Path]] = {}
     with matplotlib.rc_context(RC):
-        figures["learning_curves"] = _fig_learning_curves(data, fig_dir, refcurves)
-        figures["average_normalized"] = _fig_average(data, fig_dir, n_boot, seed)
-        figures["final_iqm"] = _fig_iqm(data, final, fig_dir)
-        figures["performance_profile"] = _fig_profiles(data, fig_dir, n_boot, seed)
-        figures["probability_of_improvement"] = _fig_poi(data, poi, fig_dir)
-        abl_paths = _fig_ablation(data, abl, fig_dir)
-        figures["ablation_critics"] = [p for p in abl_paths if "critics" in p.name]
-        figures["ablation_clip"] = [p for p in abl_paths if "clip" in p.name]
-        figures["tabular"] = _fig_tabular(data, fig_dir, warnings)
+        figures["learning_curves"] = save(
+            learning_curves_figure(data, refcurves, k, normalized), "learning_curves")
+        figures["average_normalized"] = save(
+            average_figure(data, n_boot, seed, k, warnings), "average_normalized")
+        figures["final_iqm"] = save(iqm_figure(data, final), "final_iqm")
+        figures["performance_profile"] = save(profile_figure(data, n_boot, seed),
+                                              "performance_profile")
+        figures["probability_of_improvement"] = save(poi_figure(data, poi),
+                                                     "probability_of_improvement")
+        figures["ablation_critics"], figures["ablation_clip"] = [], []
+        for stem, fig in ablation_figures(data, abl):
+            figures[stem] = save(fig, stem)
+        figures["tabular"] = save(tabular_figure(data, warnings), "tabular")
     return figures
