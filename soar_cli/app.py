@@ -82,7 +82,15 @@ LIMITS = {"seeds": 2**31 - 1, "seed count": 100_000, "steps": 10**9, "experts": 
 
 
 def folder_option(path: Path, name: str) -> None:
-    """A folder option that names an existing file is refused before anything is written."""
+    """A folder option that names an existing file, or a path whose bytes are not UTF-8 (pyarrow
+    could not read the curves back: the runs would train and then never count as done), is
+    refused before anything is written."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        shown = str(os.fsencode(path))[2:-1]
+        raise UsageError(f"--{name} {shown}: the path is not UTF-8 (its curves could not be read "
+                         f"back); choose a UTF-8 name") from None
     if path.exists() and not path.is_dir():
         raise UsageError(f"--{name} {path} is a file, not a folder")
 
@@ -810,11 +818,14 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
     from soar_cli.backends import slurm_jobs_alive
     from soar_cli.sweep import print_outcome, status_records
+    from soar_core.results import run_folders
 
     if not results.is_dir():
         raise SoarError(f"no results folder at {results}")
-    dirs = sorted({p.parent for pattern in ("*/config.json", "*/status.json")
-                   for p in results.glob(pattern)})
+    dirs, junk = run_folders(results)
+    if junk:
+        err.print(f"not run folders (no run config or status in them), not listed: "
+                  f"{', '.join(d.name for d in junk)}", highlight=False, soft_wrap=True)
     if not dirs:
         raise SoarError(f"no runs in {results}")
     alive = slurm_jobs_alive(dirs)
@@ -927,7 +938,7 @@ def show(
     """A run's whole resolved configuration (the keys `--set` takes), its state and provenance;
     or, with --algo and --env, the preset a new run would start from and where each value is
     declared."""
-    from soar_core.results import CONFIG, read_json_object, read_status
+    from soar_core.results import CONFIG, read_json_object, read_status, run_curve_problem
 
     if run_dir is None:
         if not (algo and env):
@@ -956,7 +967,11 @@ def show(
             t.add_row(f"{section}.{k}" if section else k, _show(v))
     out.print(t)
     st = read_status(run_dir)
-    out.print(f"state: {st.get('state', 'unknown')}"
+    state = st.get("state", "unknown")
+    if state in ("done", "unknown"):  # the one definition of done (results.done_problem)
+        why = run_curve_problem(run_dir)
+        state = "done" if why is None else f"incomplete ({why})"
+    out.print(f"state: {state}"
               + (f", final det return {st['final_det_return']:.1f}"
                  if isinstance(st.get("final_det_return"), float) else "")
               + (f", error: {st['error']}" if st.get("error") else ""), highlight=False)

@@ -42,7 +42,15 @@ from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
 from soar_core.overrides import apply, check_keys, differences
-from soar_core.results import CONFIG, LOG, atomic_write_text, read_curve, read_status, write_status
+from soar_core.results import (
+    CONFIG,
+    LOG,
+    atomic_write_text,
+    read_curve,
+    read_status,
+    run_curve_problem,
+    write_status,
+)
 from soar_core.runs import check_expert, is_done, resolve
 
 BACKENDS = ("local", "slurm", "debug")
@@ -126,9 +134,10 @@ def _note(d: Path, state: str, st: dict) -> str:
     if state == "failed":
         return st.get("error", "") + (f"  log: {st['log']}" if st.get("log") else "")
     if state == "incomplete":
-        return "status says done but the curve does not reach the budget: the next run redoes it"
+        return f"status says done but {run_curve_problem(d)}: the next run redoes it"
     if state == "unknown":
-        return "status.json is damaged and the curve is not complete: the next run resumes it"
+        return (f"status.json is damaged and the curve is not complete ({run_curve_problem(d)}): "
+                f"the next run resumes it")
     if state == "interrupted":
         if (d / CHECKPOINT).exists():
             return "resumes from its checkpoint"

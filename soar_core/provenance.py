@@ -81,11 +81,20 @@ def expert_record(cfg: RunConfig, expert_root: Path) -> dict[str, Any] | None:
 
 
 def start(run_dir: Path, cfg: RunConfig, expert_root: Path, device: str, threads: int,
-          packed_with: list[int] | None = None) -> None:
-    """Record an attempt's start (a fresh run or a resume), keeping earlier attempts."""
+          packed_with: list[int] | None = None) -> str | None:
+    """Record an attempt's start (a fresh run or a resume), keeping earlier attempts. A damaged
+    provenance.json is kept aside (`provenance.json.corrupt-<time>`, its earlier attempts are
+    in it) and a new one started; returns the line for the run's log that says so."""
     from soar_core.results import atomic_write_text, read_json_object
 
-    old = read_json_object(run_dir / PROVENANCE) or {}
+    path, note = run_dir / PROVENANCE, None
+    old = read_json_object(path)
+    if old is None and path.exists():
+        aside = path.with_name(f"{PROVENANCE}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
+        path.replace(aside)
+        note = (f"{PROVENANCE} was unreadable; kept as {aside.name} (its earlier attempts are "
+                f"there) and a new one started")
+    old = old or {}
     attempts = old.get("attempts") if isinstance(old.get("attempts"), list) else []
     command = os.environ.get(COMMAND_VAR) or shlex.join(sys.argv)
     attempt: dict[str, Any] = {"started": _now(), "host": socket.gethostname(),
@@ -97,6 +106,7 @@ def start(run_dir: Path, cfg: RunConfig, expert_root: Path, device: str, threads
               "versions": _versions(), "platform": platform.platform(),
               "expert_data": expert_record(cfg, expert_root), "attempts": [*attempts, attempt]}
     atomic_write_text(run_dir / PROVENANCE, json.dumps(record, indent=2, default=str))
+    return note
 
 
 def finish(run_dir: Path, state: str) -> None:
@@ -106,5 +116,10 @@ def finish(run_dir: Path, state: str) -> None:
     record = read_json_object(run_dir / PROVENANCE)
     if not record or not record.get("attempts") or "ended" in record["attempts"][-1]:
         return  # this attempt failed before it started training: nothing of it recorded
+    if not isinstance(record["attempts"], list) or not isinstance(record["attempts"][-1], dict):
+        return  # damaged since this attempt started: the next start keeps it aside
     record["attempts"][-1] |= {"ended": _now(), "state": state}
-    atomic_write_text(run_dir / PROVENANCE, json.dumps(record, indent=2, default=str))
+    try:
+        atomic_write_text(run_dir / PROVENANCE, json.dumps(record, indent=2, default=str))
+    except OSError:  # bookkeeping never fails a run whose outcome is already recorded
+        pass

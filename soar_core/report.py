@@ -339,9 +339,10 @@ def _missing_notes(data: _Data, se: pd.DataFrame, th: pd.DataFrame) -> list[str]
             last = "no valid evaluation" if pd.isna(r["last_step"]) else f"{r['last_step']:,.0f}"
             of = r["budget"] if pd.notna(r["budget"]) else longest
             state = f"status {r['state']}, " if isinstance(r["state"], str) else ""
+            why = f": {r['problem']}" if r.get("problem") and r["state"] in ("done", None) else ""
             notes.append(
                 f"{env} / {m} seed {r['seed']}: partial run ({state}last step {last} of "
-                f"{of:,.0f}); drawn in learning curves, left out of final scores"
+                f"{of:,.0f}{why}); drawn in learning curves, left out of final scores"
             )
         done = g[g["complete"]]
         if done["last_step"].nunique() > 1:

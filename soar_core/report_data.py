@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from soar_core import stats
+from soar_core.done import done_problem, run_folders
 
 REQUIRED_COLUMNS = ("env", "algo", "seed", "step", "det_return")
 TABULAR_ENV = "tabular-hard"
@@ -153,11 +154,13 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
     for raw in inputs:
         p = Path(raw)
         if p.is_dir():
-            files = sorted(p.glob("**/curve.parquet"))
-            for st in sorted(p.glob("**/status.json")):
-                if not (st.parent / "curve.parquet").exists():
+            runs, _ = run_folders(p, recursive=True)  # symlinked folders followed, as status does
+            files = [d / "curve.parquet" for d in runs if (d / "curve.parquet").is_file()]
+            for d in runs:
+                if not (d / "curve.parquet").is_file() and (d / "status.json").exists():
                     warnings.append(
-                        f"run {st.parent.name}: no curve.parquet yet (status: {_status_of(st)})"
+                        f"run {d.name}: no curve.parquet yet "
+                        f"(status: {_status_of(d / 'status.json')})"
                     )
             if not files:
                 warnings.append(f"{p}: no curve.parquet files found")
@@ -173,6 +176,8 @@ def load_results(inputs: Sequence[Path]) -> tuple[pd.DataFrame, list[str]]:
             elif df is not None and len(df):
                 if f.name == "curve.parquet":
                     df["run_state"], df["run_budget"] = _run_meta(f)
+                    if df["run_budget"].notna().all():  # a soar run: complete as `soar status`
+                        df["run_problem"] = done_problem(f.parent) or ""  # decides it
                     cfg = _read_config(f.parent / "config.json")
                     if cfg and "run_id" in df.columns and len(df["run_id"].dropna()):
                         configs[str(df["run_id"].dropna().iloc[0])] = cfg
@@ -219,30 +224,53 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _config_fields(flat: dict[str, Any]) -> dict[str, Any]:
+    """A configuration's identity: its config.json less the seed and what is not part of a run
+    id (the device, when checkpoints are taken), old spellings read as today's names."""
+    from soar_core.config import CHECKPOINT_FIELDS, RENAMED
+
+    old_names = {old: new for new, old in RENAMED.items()}
+    ignored = {"seed", "device", *(f"loop.{k}" for k in CHECKPOINT_FIELDS)}
+    same = {old_names.get(k, k): v for k, v in flat.items()}
+    return {k: v for k, v in same.items() if k not in ignored}
+
+
 def _keep_run_ids_apart(df: pd.DataFrame, group: list[str], configs: dict[str, dict[str, Any]],
                         warnings: list[str]) -> pd.DataFrame:
-    """Curves of different run ids for one env/algo/config/seed are different configurations
-    (another budget, another hyperparameter): they get a `variant` that names what differs (from
-    the runs' config.json) and become separate lines, never one merged curve."""
-    n_ids = df.groupby(group, dropna=False)["run_id"].transform("nunique")
-    clash = n_ids > 1
-    if not clash.any():
-        return df
+    """Runs of different configurations (the run id less the seed: another budget, another
+    hyperparameter) for one env/algo/axes are different lines, never one merged curve: each
+    configuration gets a `variant` naming what differs between the configurations (from the
+    runs' config.json), the same for all its seeds. Fields only some configs record (a field
+    added later) tell nothing apart. Runs without a config.json are told apart only where one
+    seed has several run ids."""
     df = df.copy()
     df["variant"] = ""
     named: set[str] = set()
-    for _, g in df[clash].groupby(group, dropna=False):
-        ids = sorted(g["run_id"].astype(str).unique())
-        flat = [configs.get(i) for i in ids]
-        keys = sorted({k for c in flat if c for k in c})
-        differ = [k for k in keys if k not in ("device", "seed") and all(flat)
-                  and len({json.dumps(c.get(k), default=str) for c in flat}) > 1]
+    split_rows = 0
+    for _, g in df.groupby(group, dropna=False):
+        g_ids = g["run_id"].astype(str)
+        fields = {i: _config_fields(configs[i]) for i in g_ids.unique() if configs.get(i)}
+        common = set.intersection(*(set(f) for f in fields.values())) if fields else set()
+        key = {i: json.dumps({k: f[k] for k in sorted(common)}, default=str)
+               for i, f in fields.items()}
+        unknown = sorted(set(g_ids.unique()) - set(key))
+        per_seed = g.groupby("seed")["run_id"].nunique().max() > 1
+        if len(set(key.values())) + bool(unknown) <= 1 and not (unknown and per_seed):
+            continue
+        differ = sorted(k for k in common
+                        if len({json.dumps(f[k], default=str) for f in fields.values()}) > 1)
         named.update(differ[:3])
-        for rid, c in zip(ids, flat, strict=True):
-            tag = ", ".join(f"{k}={c.get(k)}" for k in differ[:2]) if differ and c else f"run {rid}"
-            df.loc[g.index[g["run_id"].astype(str) == rid], "variant"] = tag
+        for i in g_ids.unique():
+            if i in key:
+                tag = ", ".join(f"{k}={fields[i][k]}" for k in differ[:2]) or "config.json"
+            else:
+                tag = f"run {i}"
+            df.loc[g.index[g_ids == i], "variant"] = tag
+        split_rows += len(g)
+    if not split_rows:
+        return df
     what = ", ".join(sorted(named)) or "fields not recorded in the rows (see their config.json)"
-    warnings.append(f"{int(clash.sum())} row(s): one env/algo/seed with several run ids; kept as "
+    warnings.append(f"{split_rows} row(s): one env/algo with several configurations; kept as "
                     f"separate lines, differing in {what}")
     return df
 
@@ -293,7 +321,7 @@ def _clean(df: pd.DataFrame, warnings: list[str],
         )
         df = df[~dup]
     if "run_id" in df.columns:
-        df = _keep_run_ids_apart(df, ["env", "algo", *axes, "seed"], configs or {}, warnings)
+        df = _keep_run_ids_apart(df, ["env", "algo", *axes], configs or {}, warnings)
     return df.sort_values(["env", "algo", "seed", "step"], kind="stable").reset_index(drop=True)
 
 
@@ -475,6 +503,7 @@ class _Run:
     complete: bool = True
     state: str | None = None
     budget: float | None = None
+    problem: str | None = None  # a run folder's: why it is not done ("" = done); None: a table
 
 
 @dataclass
@@ -534,10 +563,12 @@ class _Data:
 def _mark_complete(runs: dict[tuple[str, str, int], _Run]) -> list[str]:
     """Decide which runs are finished; returns notes for groups with no finished run.
 
-    A run from a result folder is complete when its last evaluation reaches the budget in its
-    config.json, or its status.json says done; one without that information (a table) when it
-    ends at >= 95% of the longest run of its env and method. A group with no complete run at all
-    (a sweep still running) falls back to the 95% rule so that a progress report still shows it.
+    A run from a result folder is complete when it is done as every command decides it
+    (`results.done_problem`: status done, the whole finite curve of its run id up to the
+    budget); one without that information (a table) when it ends at >= 95% of the longest run of
+    its env and method. A group with no complete run at all (a sweep still running) falls back
+    to the 95% rule so that a progress report still shows it, except for runs whose status says
+    done but whose curve is not whole (damaged, never provisional).
     """
     groups: dict[tuple[str, str], list[_Run]] = {}
     for r in runs.values():
@@ -553,6 +584,8 @@ def _mark_complete(runs: dict[tuple[str, str, int], _Run]) -> list[str]:
         for r in rs:
             if not r.steps.size:
                 r.complete = False
+            elif r.problem is not None:  # a run folder: done as every command decides it
+                r.complete = r.problem == ""
             elif r.budget is not None and math.isfinite(r.budget):
                 r.complete = bool(r.steps[-1] >= r.budget - 1e-9) or r.state == "done"
             elif r.state is not None and r.state != "unknown":
@@ -560,12 +593,15 @@ def _mark_complete(runs: dict[tuple[str, str, int], _Run]) -> list[str]:
             else:
                 r.complete = by_length(r)
         if with_data and not any(r.complete for r in rs):
-            for r in rs:
+            provisional = [r for r in rs if r.problem is None  # damaged "done" runs stay out
+                           or r.state not in ("done", "unknown", None)]
+            for r in provisional:
                 r.complete = by_length(r)
-            notes.append(
-                f"{env} / {method}: no finished run yet; its scores use the runs that reached "
-                f"{longest:,.0f} steps so far (provisional)"
-            )
+            if provisional:
+                notes.append(
+                    f"{env} / {method}: no finished run yet; its scores use the runs that "
+                    f"reached {longest:,.0f} steps so far (provisional)"
+                )
     return notes
 
 
@@ -606,6 +642,9 @@ def _prepare(
             run.state = str(g["run_state"].dropna().iloc[0])
         if "run_budget" in g.columns and g["run_budget"].notna().any():
             run.budget = float(pd.to_numeric(g["run_budget"], errors="coerce").max())
+        if "run_problem" in g.columns and g["run_problem"].notna().any():
+            problems = [str(v) for v in g["run_problem"].dropna().unique() if v]
+            run.problem = problems[0] if problems else ""
         runs[(env, method, int(seed))] = run
     notes = _mark_complete(runs)
     rows = []
@@ -623,6 +662,7 @@ def _prepare(
                 "complete": r.complete,
                 "state": r.state,
                 "budget": r.budget,
+                "problem": r.problem or "",
                 "final_raw": final_raw,
                 "final_score": float(norms[r.env](final_raw)),
             }

@@ -15,11 +15,25 @@ from typing import Any
 
 import pandas as pd
 
+from soar_core.done import (  # noqa: F401 - re-exported: results is where run files are read
+    CONFIG,
+    CURVE,
+    REQUIRED_COLUMNS,
+    STATUS,
+    curve_problem,
+    done_problem,
+    expected_steps,
+    is_run_folder,
+    read_curve,
+    read_json_object,
+    read_status,
+    run_curve_problem,
+    run_folders,
+)
 from soar_core.experts import atomic_write_bytes
 from soar_core.lazy import torch
 
-CURVE, CONFIG, STATUS, LOG = "curve.parquet", "config.json", "status.json", "log.txt"
-REQUIRED_COLUMNS = ("env", "algo", "seed", "step", "det_return")
+LOG = "log.txt"
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -38,14 +52,6 @@ def write_curve(run_dir: Path, rows: list[dict[str, Any]]) -> None:
     atomic_write_bytes(run_dir / CURVE, lambda f: f.write(buf.getbuffer()))
 
 
-def read_curve(run_dir: Path) -> pd.DataFrame | None:
-    p = run_dir / CURVE
-    try:
-        return pd.read_parquet(p) if p.exists() else None
-    except Exception:
-        return None
-
-
 def write_status(run_dir: Path, state: str, **extra: Any) -> None:
     """state: pending | running | done | failed."""
     atomic_write_text(run_dir / STATUS, json.dumps({"state": state, "time": time.time(), **extra}))
@@ -57,34 +63,10 @@ def append_log(run_dir: Path, message: str) -> None:
         f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
 
 
-def read_json_object(path: Path) -> dict[str, Any] | None:
-    """A JSON object from path; None when it is missing, unreadable, or not an object."""
-    try:
-        value = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return value if isinstance(value, dict) else None
-
-
-def read_status(run_dir: Path) -> dict[str, Any]:
-    """status.json; {"state": "pending"} when absent, {"state": "unknown"} when damaged (invalid
-    JSON, not an object, no string state): never trusted, never an exception."""
-    p = run_dir / STATUS
-    if not p.exists():
-        return {"state": "pending"}
-    st = read_json_object(p)
-    if st is None or not isinstance(st.get("state"), str):
-        return {"state": "unknown"}
-    return st
-
-
 def curve_complete(run_dir: Path, steps: int) -> bool:
-    """The curve is readable, has the required columns and its last row reaches `steps`."""
-    df = read_curve(run_dir)
-    if df is None or df.empty or not set(REQUIRED_COLUMNS) <= set(df.columns):
-        return False
-    last = pd.to_numeric(df["step"], errors="coerce").max()
-    return bool(last == last and int(last) >= steps)
+    """The curve is readable, has the required columns and its last row reaches `steps` (the
+    weak check of a curve with no config; a run folder's is `done.run_curve_problem`)."""
+    return curve_problem(read_curve(run_dir), steps) is None
 
 
 def clean_temp_files(run_dir: Path) -> int:

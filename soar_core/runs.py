@@ -31,9 +31,8 @@ from soar_core.results import (
     append_log,
     atomic_write_text,
     clean_temp_files,
-    curve_complete,
+    done_problem,
     read_curve,
-    read_json_object,
     read_status,
     write_status,
 )
@@ -113,17 +112,6 @@ def check_expert(cfg: RunConfig, expert_root: Path = DEFAULT_ROOT) -> bool:
     return True
 
 
-def _budget(run_dir: Path, cfg: RunConfig | None) -> tuple[int | None, str | None]:
-    """(steps, run id) the run's folder must reach: from its config, else config.json."""
-    if cfg is not None:
-        return cfg.steps, cfg.run_id()
-    saved = read_json_object(run_dir / CONFIG)
-    if saved and isinstance(saved.get("config"), dict):  # an expert training's sidecar
-        saved = saved["config"]
-    steps = saved.get("steps") if saved else None
-    return (steps if isinstance(steps, int) else None), None
-
-
 def verify_expert_data(cfg: RunConfig, expert_root: Path) -> None:
     """The demonstrations on disk are the ones the run id names (their content hash), or the run
     is refused: data re-collected while a sweep was queued must never train under the old id."""
@@ -139,21 +127,14 @@ def verify_expert_data(cfg: RunConfig, expert_root: Path) -> None:
 
 
 def is_done(run_dir: Path, cfg: RunConfig | None = None) -> bool:
-    """Done means: status.json says so, and the curve is readable, is this configuration's (its
-    run_id) and reaches the budget. A damaged (unreadable) status.json is decided from the curve:
+    """Done as `results.done_problem` defines it (status done, and the whole curve of this run
+    id, finite, up to the budget). A damaged (unreadable) status.json is decided from the curve:
     a complete curve of this configuration is kept and the status repaired, never retrained."""
-    state = read_status(run_dir).get("state")
-    if state not in ("done", "unknown"):
+    if done_problem(run_dir, cfg) is not None:
         return False
-    steps, run_id = _budget(run_dir, cfg)
-    if steps is None or not curve_complete(run_dir, steps):
-        return False
-    curve = read_curve(run_dir)
-    if run_id is not None and "run_id" in curve and not (curve["run_id"] == run_id).all():
-        return False
-    if state == "unknown":
+    if read_status(run_dir).get("state") == "unknown":
         with contextlib.suppress(OSError):
-            write_status(run_dir, "done", rows=len(curve), repaired=True)
+            write_status(run_dir, "done", rows=len(read_curve(run_dir)), repaired=True)
             log_event(run_dir, "status.json was unreadable; the curve is complete, so the run "
                                "counts as done (status repaired)")
     return True
@@ -271,7 +252,10 @@ def _log_start(trainer: Trainer, d: Path, info: dict[str, Any], where: str, expe
     device = str(trainer.device)
     if trainer.device.type == "cuda":
         device += f" ({torch.cuda.get_device_name(trainer.device)})"
-    provenance.start(d, trainer.cfg, expert_root, device, torch.get_num_threads(), packed_with)
+    repaired = provenance.start(d, trainer.cfg, expert_root, device, torch.get_num_threads(),
+                                packed_with)
+    if repaired:
+        log_event(d, repaired)
     packed = f", packed with seeds {', '.join(map(str, packed_with))}" if packed_with else ""
     for note in trainer.notes:
         log_event(d, note)
