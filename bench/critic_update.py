@@ -6,6 +6,12 @@ what the training loop does: sampling L + 1 minibatches from the buffer and rela
 critics' batches with a learned reward. All variants are timed in this one run, so the ratios
 are comparable even on a busy machine. Ends with the line interface.md defines.
 
+Each rate is also judged against the machine: one update's matrix products are recorded (every
+mm / addmm / bmm / baddbmm, its shapes and strides, forward and backward), their FLOPs counted,
+and the same products replayed on their own in this run. That gives the core's fp32 matmul rate
+at these shapes (GFLOP/s) and the update rate matmul speed allows (1 / the products' time); the
+measured rate is printed as a fraction of it (1.0: nothing but matmuls).
+
     python bench/critic_update.py [--seconds 5] [--precision fp32|bf16]
 
 With `--precision bf16` the batched variants are timed in fp32 and in bf16 in the same run
@@ -16,11 +22,14 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from common import one_core, parser
 from torch import nn
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_map
 
 from soar_core.buffer import Batch, ReplayBuffer
 from soar_core.networks import RewardNet, TanhGaussianActor, mlp
@@ -77,7 +86,8 @@ class LoopSAC:
                 t.lerp_(p, 1 - cfg.polyak)
 
 
-def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> float:
+def make_step(agent, device: torch.device = torch.device("cpu")) -> Callable[[], None]:
+    """One training-loop update of `agent`: L + 1 minibatches drawn, the critics' relabelled."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     buf = ReplayBuffer(OBS, ACT, 50_000, device)
@@ -95,6 +105,12 @@ def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> f
             batch = batch._replace(rew=reward(batch.next_obs))
         agent.update(batch, torch.from_numpy(buf.obs[idx[L]]).to(device))
 
+    return step
+
+
+def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> float:
+    """Updates per second of `agent` over a window of `seconds`, after a warm-up."""
+    step = make_step(agent, device)
     for _ in range(30):  # warm-up
         step()
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
@@ -106,6 +122,73 @@ def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> f
         count += 10
         sync()
     return count / (time.perf_counter() - t0)
+
+
+MATMULS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm}
+
+
+def _twin(x):
+    """A random tensor laid out like x (shape, strides: broadcast views too), or x itself."""
+    if not isinstance(x, torch.Tensor):
+        return x
+    size = 1 + sum((n - 1) * s for n, s in zip(x.shape, x.stride(), strict=True)) if x.numel() else 0
+    return torch.randn(size, device=x.device).to(x.dtype).as_strided(x.shape, x.stride())
+
+
+class MatmulRecorder(TorchDispatchMode):
+    """Records every matrix product run inside it: (op, args, kwargs) with each tensor replaced
+    by an operand of the same shape, strides and dtype, and the FLOPs (2 m k n per product)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+        self.flops = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func._overloadpacket in MATMULS:
+            a, b = (args[0], args[1]) if func._overloadpacket in (torch.ops.aten.mm, torch.ops.aten.bmm) \
+                else (args[1], args[2])
+            batch = a.shape[0] if a.dim() == 3 else 1
+            self.flops += 2 * batch * a.shape[-2] * a.shape[-1] * b.shape[-1]
+            self.calls.append((func, tree_map(_twin, args), tree_map(_twin, kwargs)))
+        return func(*args, **kwargs)
+
+
+def matmul_bound(agent, seconds: float, device: torch.device = torch.device("cpu")
+                 ) -> tuple[float, float]:
+    """(FLOPs of one update's matrix products, the seconds those products take on their own),
+    from one recorded update after a warm-up, replayed for about `seconds`."""
+    step = make_step(agent, device)
+    for _ in range(30):
+        step()
+    rec = MatmulRecorder()
+    with rec:
+        step()
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+
+    def replay() -> None:
+        for func, args, kwargs in rec.calls:
+            func(*args, **kwargs)
+
+    for _ in range(10):
+        replay()
+    sync()
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(10):
+            replay()
+        count += 10
+        sync()
+    return rec.flops, (time.perf_counter() - t0) / count
+
+
+def against_the_machine(name: str, measured: float, flops: float, matmul_s: float) -> str:
+    """One line: the update's FLOPs, the core's matmul rate at its shapes, the rate that allows
+    and the measured rate as a fraction of it."""
+    return (f"{name:<17}{flops / 1e9:6.3f} GFLOP/update, matmuls {flops / matmul_s / 1e9:6.1f} "
+            f"GFLOP/s -> at most {1 / matmul_s:7.1f} updates/s; measured {measured:7.1f} = "
+            f"{measured * matmul_s:.2f} of it")
 
 
 def main() -> None:
@@ -128,6 +211,15 @@ def main() -> None:
     print(f"batched L=1      {l1:8.1f} updates/s")
     print(f"batched L=4      {l4:8.1f} updates/s   (L4/L1 time ratio {l1 / l4:.2f})")
     print(f"per-pair loop L=4{loop4:8.1f} updates/s   (loop/batched time ratio {l4 / loop4:.2f})")
+    bounds = {"L1": (l1, *matmul_bound(batched(1), args.seconds / 2, dev)),
+              "L4": (l4, *matmul_bound(batched(4), args.seconds / 2, dev)),
+              "L4_loop": (loop4, *matmul_bound(LoopSAC(SACConfig(critics=4, sigma=5.0)).to(dev),
+                                               args.seconds / 2, dev))}
+    for name, (measured, flops, matmul_s) in bounds.items():
+        print(against_the_machine(name, measured, flops, matmul_s))
+    print("fp32 matmul GFLOP/s " + " ".join(f"{n}={f / s / 1e9:.1f}" for n, (_, f, s) in bounds.items())
+          + "; fraction of the matmul-bound rate "
+          + " ".join(f"{n}={m * s:.2f}" for n, (m, _, s) in bounds.items()))
     if args.precision == "bf16":
         b1 = rate(batched(1, "bf16"), args.seconds, dev)
         b4 = rate(batched(4, "bf16"), args.seconds, dev)

@@ -144,6 +144,95 @@ class EnsembleMLP(nn.Module):
         return _f32(d)
 
 
+class DropoutPair(nn.Module):
+    """DroQ's critic pair (Hiraoka et al., ICLR 2022): each hidden layer is Linear, Dropout,
+    LayerNorm, ReLU; the output layer is Linear. The two twins have stacked weights [2, in, out].
+
+    `pairs(x)` evaluates it as L members: x [n, B, in] (n = L, or 1 for one input shared by
+    all members) -> [L, 2, B]. Member j is the pair's j-th stochastic forward pass: dropout is on
+    in every pass (online, target and in the actor's loss), with a mask drawn per element, so
+    each member has its own mask and their spread is the pair's Monte Carlo dropout uncertainty.
+    """
+
+    def __init__(self, members: int, in_dim: int, hidden: Sequence[int], rate: float):
+        super().__init__()
+        if not 0.0 <= rate < 1.0:
+            raise ValueError(f"the dropout rate must be in [0, 1), got {rate}")
+        self.members, self.rate = members, rate
+        dims = [in_dim, *hidden, 1]
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        self.norm_weights, self.norm_biases = nn.ParameterList(), nn.ParameterList()
+        for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)  # nn.Linear's initialisation, each twin its own
+            self.weights.append(nn.Parameter(torch.empty(2, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(2, 1, fan_out).uniform_(-bound, bound)))
+        for h in hidden:  # nn.LayerNorm's affine part, per twin
+            self.norm_weights.append(nn.Parameter(torch.ones(2, 1, h)))
+            self.norm_biases.append(nn.Parameter(torch.zeros(2, 1, h)))
+
+    def pairs(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
+        """`detach=True` evaluates with frozen weights (the actor's loss must not move them)."""
+        x = x.unsqueeze(1).expand(self.members, 2, *x.shape[1:])  # [L, 2, B, in]
+        n = len(self.weights)
+        for i in range(n):
+            w, b = self.weights[i], self.biases[i]
+            if detach:
+                w, b = w.detach(), b.detach()
+            x = torch.matmul(x, w) + b
+            if i == n - 1:
+                break
+            g, beta = self.norm_weights[i], self.norm_biases[i]
+            if detach:
+                g, beta = g.detach(), beta.detach()
+            x = F.dropout(x, self.rate, training=True)
+            x = F.relu(F.layer_norm(x, x.shape[-1:]) * g + beta)
+        return x.squeeze(-1)
+
+
+class SharedTrunkEnsemble(nn.Module):
+    """One trunk (every hidden layer, ReLU) and 2L linear heads; heads 2j and 2j+1 are pair j's
+    twins. `pairs(x)`: x [n, B, in] (n = L: row j is pair j's own minibatch; n = 1: one input
+    for all pairs) -> [L, 2, B]. The trunk sees each row once; pair j's heads read row j's
+    features only."""
+
+    def __init__(self, members: int, in_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.members = members
+        self.trunk = mlp(in_dim, hidden[:-1], hidden[-1])
+        bound = 1.0 / math.sqrt(hidden[-1])
+        self.head_weight = nn.Parameter(torch.empty(2 * members, hidden[-1], 1).uniform_(-bound, bound))
+        self.head_bias = nn.Parameter(torch.empty(2 * members, 1, 1).uniform_(-bound, bound))
+
+    def pairs(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
+        """`detach=True` evaluates with frozen weights (the actor's loss must not move them)."""
+        h = x
+        for layer in self.trunk:
+            if isinstance(layer, nn.Linear):
+                w, b = layer.weight, layer.bias
+                h = F.linear(h, w.detach(), b.detach()) if detach else F.linear(h, w, b)
+            else:
+                h = layer(h)
+        h = F.relu(h)
+        w, b = self.head_weight, self.head_bias
+        if detach:
+            w, b = w.detach(), b.detach()
+        h = h.expand(self.members, *h.shape[1:]).repeat_interleave(2, dim=0)  # [2L, B, h]
+        return torch.baddbmm(b, h, w).view(self.members, 2, -1)
+
+
+def critic_ensemble(kind: str, pairs: int, in_dim: int, hidden: Sequence[int],
+                    dropout: float) -> nn.Module:
+    """The critics of SAC's `sac.ensemble`: "independent" (2L MLPs, `EnsembleMLP`), "dropout"
+    (`DropoutPair` as L members) or "shared" (`SharedTrunkEnsemble`)."""
+    if kind == "independent":
+        return EnsembleMLP(2 * pairs, in_dim, hidden)
+    if kind == "dropout":
+        return DropoutPair(pairs, in_dim, hidden, dropout)
+    if kind == "shared":
+        return SharedTrunkEnsemble(pairs, in_dim, hidden)
+    raise ValueError(f"unknown ensemble {kind!r}")
+
+
 class TanhGaussianActor(nn.Module):
     """SAC's policy: a Gaussian squashed by tanh and rescaled to the action box."""
 

@@ -1,8 +1,10 @@
 """SAC with the SOAR critic ensemble (paper Alg. 5 OptimisticQ-NN and Alg. 7 UpdateCritics).
 
 L critic pairs live in one `EnsembleMLP` of 2L members (and one of 2L targets); members 2j and
-2j+1 are pair j's twins. Each pair trains on its own minibatch against its own targets; the actor
-maximises the optimistic value  mean_j min(Q_j1, Q_j2) + kappa * clamp(std_j, 0, sigma).
+2j+1 are pair j's twins (`sac.ensemble` "independent"; the cheaper "dropout" and "shared" kinds
+are in `networks.critic_ensemble` and train by autograd). Each pair trains on its own minibatch
+against its own targets; the actor maximises the optimistic value
+mean_j min(Q_j1, Q_j2) + kappa * clamp(std_j, 0, sigma).
 With L = 1 the bonus vanishes and this is plain twin-critic SAC.
 """
 
@@ -32,9 +34,15 @@ class SACConfig:
     kappa: float = 1.0  # weight of the clipped std
     q_penalty: float = 0.0  # lambda of OPT-AIL's -lambda * mean(Q) critic term (0 elsewhere)
     precision: str = "fp32"  # "bf16": hidden-layer matmuls in bfloat16 (weights, losses fp32)
+    ensemble: str = "independent"  # the L pairs: "independent" | "dropout" | "shared" (below)
+    dropout: float = 0.01  # the dropout rate of ensemble "dropout" (DroQ's)
 
 
 PRECISIONS = ("fp32", "bf16")
+# independent: 2L MLPs (the paper); dropout: one DroQ pair, L stochastic passes as the members;
+# shared: one trunk with L pairs of heads. Every kind keeps each member's own minibatch and own
+# bootstrap target and the actor's mean + kappa * clamp(std, 0, sigma) (README, Methods).
+ENSEMBLES = ("independent", "dropout", "shared")
 
 
 def optimistic_value(q_min: torch.Tensor, kappa: float, sigma: float) -> torch.Tensor:
@@ -70,8 +78,12 @@ class SAC:
         self.cfg, self.device = cfg, device
         self.L = cfg.critics
         self.actor = networks.TanhGaussianActor(obs_dim, act_dim, cfg.hidden, low, high).to(device)
-        self.critic = networks.EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
-        self.target = networks.EnsembleMLP(2 * self.L, obs_dim + act_dim, cfg.hidden).to(device)
+        if cfg.ensemble not in ENSEMBLES:
+            raise ValueError(f"ensemble must be one of {ENSEMBLES}, got {cfg.ensemble!r}")
+        self.ensemble = cfg.ensemble
+        critics = (cfg.ensemble, self.L, obs_dim + act_dim, cfg.hidden, cfg.dropout)
+        self.critic = networks.critic_ensemble(*critics).to(device)
+        self.target = networks.critic_ensemble(*critics).to(device)
         self.target.load_state_dict(self.critic.state_dict())
         self.target.requires_grad_(False)
         # each network's parameters live in one flat tensor: one fused Adam step, one lerp
@@ -88,23 +100,34 @@ class SAC:
         if cfg.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {cfg.precision!r}")
         self.bf16 = cfg.precision == "bf16"
+        if self.bf16 and self.ensemble != "independent":
+            raise ValueError(f"precision bf16 is for the independent ensemble, not {self.ensemble}")
         self.act_scale, self.act_bias = self.actor.scale, self.actor.bias
         self._low_buffers: dict[int, tuple[torch.Tensor, list[torch.Tensor]]] = {}
 
-    def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: networks.EnsembleMLP | None = None,
+    def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: torch.nn.Module | None = None,
                 detach: bool = False) -> torch.Tensor:
-        """Q of every critic: obs/act [L, B, .] (pair j reads row j) -> [L, 2, B]."""
+        """Q of every critic: obs/act [L, B, .] (pair j reads row j; for "dropout" and
+        "shared" also [1, B, .]: one batch for every pair) -> [L, 2, B]."""
+        if self.ensemble != "independent":
+            return (net or self.critic).pairs(torch.cat([obs, act], -1), detach=detach)
         x = torch.cat([obs, act], -1).repeat_interleave(2, dim=0)  # [2L, B, d]
         q = (net or self.critic)(x, detach=detach).squeeze(-1)
         return q.view(self.L, 2, -1)
 
-    def critic_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sum over pairs of MSE(Q_j1, y_j) + MSE(Q_j2, y_j), each pair against its own targets."""
+    def td_targets(self, batch: Batch) -> torch.Tensor:
+        """y_j = r + gamma (1 - d) (min(Qbar_j1, Qbar_j2)(s', a') - alpha log pi(a'|s')) [L, B]:
+        row j from pair j's own minibatch and pair j's own target (networks, heads or pass)."""
         cfg = self.cfg
         with torch.no_grad():
             next_act, next_logp = self.actor.sample(batch.next_obs)  # fresh a' for each pair's batch
             q_next = self.q_pairs(batch.next_obs, next_act, self.target).min(1).values  # [L, B]
-            y = batch.rew + cfg.gamma * (1.0 - batch.done) * (q_next - cfg.alpha * next_logp)
+            return batch.rew + cfg.gamma * (1.0 - batch.done) * (q_next - cfg.alpha * next_logp)
+
+    def critic_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sum over pairs of MSE(Q_j1, y_j) + MSE(Q_j2, y_j), each pair against its own targets."""
+        cfg = self.cfg
+        y = self.td_targets(batch)
         q = self.q_pairs(batch.obs, batch.act)  # [L, 2, B]
         loss = (q - y.unsqueeze(1)).pow(2).mean(-1).sum()
         if cfg.q_penalty:  # OPT-AIL: -lambda mean(Q_i) per critic: -lambda (mean Q1 + mean Q2) a pair
@@ -114,7 +137,8 @@ class SAC:
     def actor_loss(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """mean(alpha log pi(a|s) - Q_opt(s, a)) on one batch obs [B, d]; the critics are frozen."""
         act, logp = self.actor.sample(obs)
-        q = self.q_pairs(obs.expand(self.L, -1, -1), act.expand(self.L, -1, -1), detach=True)
+        n = self.L if self.ensemble == "independent" else 1  # the others broadcast one batch
+        q = self.q_pairs(obs.expand(n, -1, -1), act.expand(n, -1, -1), detach=True)
         q_min = q.min(1).values  # [L, B]
         q_opt = optimistic_value(q_min, self.cfg.kappa, self.cfg.sigma)
         std = q_min.std(0).mean() if self.L > 1 else torch.zeros((), device=obs.device)
@@ -130,12 +154,40 @@ class SAC:
     def update_seeds(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
         """`update` with a leading seed axis: batch [K*L, B, ...] (seed-major), actor_obs
         [K, B, d]; diagnostics [K]. K = `self.seeds`: 1 here, more in `PackedSAC`."""
+        if self.ensemble != "independent":
+            return self._autograd_update(batch, actor_obs[0])
         with torch.no_grad():
             c_loss, q = self._critic_step(batch)
             a_loss, q_std = self._actor_step(actor_obs)
             self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
         return {"critic_loss": c_loss, "actor_loss": a_loss,
                 "q_mean": q.view(self.seeds, -1).mean(-1), "q_std": q_std}
+
+    def _autograd_update(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """`update` for the "dropout" and "shared" ensembles: the readable losses, differentiated
+        by autograd (no hand-written passes for them; bench/ensemble.py measures what that
+        costs). Diagnostics [1], as `update_seeds` returns them."""
+        with torch.enable_grad():
+            c_loss, q = self.critic_loss(batch)
+            self._autograd_step(c_loss, self.critic, self.critic_opt, self.critic_flat,
+                                self.critic_grad)
+            a_loss, q_std = self.actor_loss(actor_obs)
+            self._autograd_step(a_loss, self.actor, self.actor_opt, self.actor_flat,
+                                self.actor_grad)
+        with torch.no_grad():
+            self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
+        return {"critic_loss": c_loss.detach().view(1), "actor_loss": a_loss.detach().view(1),
+                "q_mean": q.detach().mean().view(1), "q_std": q_std.detach().view(1)}
+
+    @staticmethod
+    def _autograd_step(loss: torch.Tensor, module: torch.nn.Module, opt: torch.optim.Adam,
+                       flat: torch.Tensor, grad: torch.Tensor) -> None:
+        """One Adam step of `module` (whose parameters are views of `flat`) on d loss."""
+        params = list(module.parameters())
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        torch.cat([torch.zeros_like(p).reshape(-1) if g is None else g.reshape(-1)
+                   for p, g in zip(params, grads, strict=True)], out=grad)
+        adam_step(opt, flat, grad)
 
     # What `PackedSAC` replaces: where the actor's weights live and whose noise is drawn.
     seeds = 1  # K, the seeds trained together; every tensor below has K leading
