@@ -740,16 +740,16 @@ def tabular_figure(data: _Data, warnings: list[str]) -> Figure | None:
 def figure_captions(data: _Data, smooth: int | None, normalized: bool) -> dict[str, str]:
     """report.md captions of the figures whose content depends on the options."""
     k = resolve_smooth(data, smooth)
-    how = (f"each seed smoothed by a centred moving average over {k} evaluations (`--smooth "
-           f"{k}`; the raw seed mean is drawn faint behind)" if k > 1
-           else "raw evaluations (no smoothing; `--smooth K` averages over K evaluations)")
+    how = (f"each seed smoothed by a centred moving average over {k} evaluations (`--smooth {k}`)"
+           if k > 1 else "raw evaluations (no smoothing; `--smooth K` averages over K evaluations)")
+    faint = "; the raw seed mean is drawn faint behind" if k > 1 else ""
     scale = f"{data.mode}-normalised" if normalized else "raw (`--normalize` draws them normalised)"
     return {
         "learning_curves": (
             f"Deterministic return per env, {scale}: seed mean with a 95% bootstrap interval of "
-            f"the mean (seeds resampled), {how}; methods with fewer than {MIN_BAND_SEEDS} seeds "
-            "are drawn seed by seed without a band. n = seeds in the legend; dotted lines are "
-            "the expert and random scores; grey lines, where present, are the paper's curves "
+            f"the mean (seeds resampled), {how}{faint}; methods with fewer than {MIN_BAND_SEEDS} "
+            "seeds are drawn seed by seed without a band. n = seeds in the legend; dotted lines "
+            "are the expert and random scores; grey lines, where present, are the paper's curves "
             "(mean +- std of its seeds, same smoothing)."),
         "average_normalized": (
             f"Mean over envs of the {data.mode}-normalised seed-mean return, each method over the "
