@@ -308,6 +308,7 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
     for e in env_list:
         env_info(e)
     check_device(device)
+    check_precision(parse_list(precision, str, "precision"), device, backend)
     jobs = expand_grid(algo_list, env_list, parse_seeds(seeds), steps,
                        positive(parse_list(experts, int, "experts"), "experts"),
                        positive(parse_list(critics, int, "critics"), "critics"),
@@ -376,6 +377,32 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                         f"elsewhere: `soar status {out_dir}`)")
     if problems:
         raise SoarError("; ".join(problems))
+
+
+def native_bf16() -> bool:
+    """This CPU computes bfloat16 natively (AVX512-BF16 or AMX), from /proc/cpuinfo's flags."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return True  # cannot tell: not refused
+    return any(f in flags for f in ("avx512_bf16", "amx_bf16"))
+
+
+def check_precision(precisions: list[str], device: str, backend: str) -> None:
+    """`--precision bf16` where the runs would train on this machine's CPU without native bf16
+    is refused (exit 2): there it is emulated, and `bench/critic_update.py --precision bf16`
+    measured 0.13x the fp32 rate on this project's AMD EPYC. A GPU (cuda, or auto on SLURM or
+    where nvidia-smi exists) is left to decide."""
+    import shutil
+
+    if "bf16" not in precisions or device.startswith("cuda"):
+        return
+    if device == "auto" and (backend == "slurm" or shutil.which("nvidia-smi")):
+        return
+    if not native_bf16():
+        raise UsageError("--precision bf16: this CPU has no native bf16 (AVX512-BF16 or AMX), so "
+                         "bf16 is emulated (bench/critic_update.py: 0.13x the fp32 rate on an AMD "
+                         "EPYC); use fp32 here, or a GPU")
 
 
 def check_device(device: str) -> None:
@@ -482,6 +509,13 @@ def collect_experts(
     account: Account = None,
     qos: Qos = None,
     sbatch: Sbatch = None,
+    threads: Annotated[int | None, typer.Option(
+        help="torch threads of a local training (default: torch's own, all cores)")] = None,
+    dry_run: Annotated[bool, typer.Option(help="print the plan (envs, steps, rough time) and "
+                                               "exit; nothing is trained")] = False,
+    yes: Annotated[bool, typer.Option(
+        "--yes", help="without a terminal, start a plan of more than an hour into the "
+                      "checkout's expert_data/ (without --out)")] = False,
 ) -> None:
     """Train plain SAC on the true reward and record demonstrations with their returns.
 
@@ -592,6 +626,14 @@ def collect_experts(
         return
     if expert_return is not None:
         raise UsageError("--expert-return applies to --import only (training measures it)")
+    positive_options(("threads", threads))
+    check_expert_plan(env_list, steps, seed, out_dir, dry_run, yes)
+    if dry_run:
+        return
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
     existing = [e for e in env_list if (dataset_dir(e, out_dir) / "demos.npz").exists()]
     if existing and not force and export_minari is None:
         raise SoarError(f"expert data for {', '.join(existing)} already exists in {out_dir}: "
@@ -616,6 +658,40 @@ def collect_experts(
         finally:
             progress.close()
         finish(e, data)
+
+
+def check_expert_plan(envs: list[str], steps: int | None, seed: int, out_dir: Path,
+                      dry_run: bool, yes: bool) -> float:
+    """The training plan, checked before anything trains: a budget that is all random warm-up
+    (no SAC update would run, so the "expert" would be a random policy) is refused; with
+    `dry_run` the plan is printed; a plan of more than an hour into the checkout's own
+    expert_data/ without a terminal needs `--yes`. Returns its rough hours."""
+    from soar_core.collect import expert_config
+    from soar_core.provenance import ROOT
+
+    plan, hours = [], 0.0
+    for e in envs:
+        cfg = expert_config(e, steps, seed)
+        if cfg.steps <= cfg.loop.update_after:
+            raise UsageError(f"--steps {cfg.steps:,} for {e} is all random warm-up (the first "
+                             f"{cfg.loop.update_after:,} steps): no SAC update would run; give "
+                             f"more than {cfg.loop.update_after:,}")
+        h = cfg.steps / EXPERT_STEPS_PER_S.get(e, 150) / 3600
+        hours += h
+        plan.append(f"{e}: {cfg.steps:,} SAC steps (about {h:.1f} h on one core of this kind "
+                    f"of CPU), seed {seed}")
+    if dry_run:
+        for line in plan:
+            out.print(line, highlight=False)
+        out.print(f"-> {out_dir}; roughly {hours:.1f} h in all (dry run: nothing trained)",
+                  highlight=False)
+        return hours
+    into_checkout = out_dir.resolve() == (ROOT / "expert_data").resolve()
+    if hours > 1 and into_checkout and not yes and not sys.stdin.isatty():
+        raise UsageError(f"this plan trains for roughly {hours:.1f} h into the checkout's "
+                         f"{out_dir}: pass --yes to start it without a terminal, or --out DIR "
+                         f"(--dry-run shows the plan)")
+    return hours
 
 
 def collect_on_slurm(envs: list[str], steps: int | None, episodes: int, seed: int,
@@ -853,24 +929,32 @@ def eval_(
     best: Annotated[bool, typer.Option(help="the --keep-best agent instead of the final")] = False,
     video: Annotated[Path | None, typer.Option(
         help="also render one episode to this mp4 (one run; pip install 'soar[video]')")] = None,
-    expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
+    expert_dir: Annotated[Path | None, typer.Option(
+        help="expert data folder (default: the one the run recorded in provenance.json, else "
+             f"{DEFAULT_ROOT})")] = None,
 ) -> None:
     """A kept agent's return on the true reward (and its learned reward's, where it has one)."""
     if episodes <= 0:
         raise UsageError(f"--episodes must be positive, got {episodes}")
     at_most(episodes, "episodes")
+    if seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {seed}")
+    at_most(seed, "seeds")
     if video is not None and len(run_dirs) != 1:
         raise UsageError("--video renders one run: give one RUN_DIR")
     if video is not None and video.suffix.lower() != ".mp4":
         raise UsageError(f"--video writes an mp4: name it FILE.mp4, got {video}")
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl" if not os.environ.get("DISPLAY") else "glfw")
-    from soar_core.agents import evaluate, load_agent, rebuild, record_video
+    from soar_core import agents
 
+    if video is not None:
+        agents.check_video_path(video)
     for d in run_dirs:
-        state = load_agent(d, best)
-        agent = rebuild(state, expert_dir)
-        res = evaluate(agent, episodes, not stochastic, seed)
+        state = agents.load_agent(d, best)
+        agent = agents.rebuild(state, eval_expert_root(d, expert_dir))
+        renderer = agents.video_env(agent.env) if video is not None else None  # before episodes
+        res = agents.evaluate(agent, episodes, not stochastic, seed)
         t = Table(title=f"{d.name} ({'best' if best else 'final'} agent, iteration "
                         f"{state['iteration']}, step {state['step']})")
         t.add_column("episode")
@@ -889,8 +973,22 @@ def eval_(
             (f" ({agent.reward_note})" if agent.reward_note else "")
         out.print(line, highlight=False, soft_wrap=True)
         if video is not None:
-            frames = record_video(agent, video, not stochastic, seed)
+            frames = agents.record_video(agent, video, not stochastic, seed, env=renderer)
             out.print(f"video: {video} ({frames} frames)", highlight=False)
+
+
+def eval_expert_root(run_dir: Path, given: Path | None) -> Path:
+    """Where `soar eval` reads a run's demonstrations (its learned reward may need them): the
+    folder given, else the one the run trained on (provenance.json), else the default."""
+    if given is not None:
+        return given
+    from soar_core.results import read_json_object
+
+    record = (read_json_object(run_dir / "provenance.json") or {}).get("expert_data")
+    where = record.get("path") if isinstance(record, dict) else None
+    if isinstance(where, str) and Path(where).is_file():
+        return Path(where).parents[1]  # ROOT/<env>/demos.npz
+    return DEFAULT_ROOT
 
 
 # --------------------------------------------------------------------------------- logs
@@ -904,14 +1002,16 @@ def logs(run_dir: Annotated[Path, typer.Argument(help="a run's folder")],
     """A run's log.txt (attempts, one line per iteration with steps/s and ETA, outcome)."""
     import time
 
-    from soar_core.results import LOG, read_status
+    from soar_core.results import LOG
 
     log = run_dir / LOG
     if not log.exists():
         raise SoarError(f"no {LOG} in {run_dir} (not a run folder, or not started yet)")
     if lines < 0:
         raise UsageError(f"-n must be >= 0, got {lines}")
-    with open(log) as f:
+    from soar_cli.backends import effective_state
+
+    with open(log, errors="replace") as f:  # a log with bytes that are not UTF-8 still reads
         text = f.readlines()
         sys.stdout.write("".join(text[-lines:] if lines else []))
         sys.stdout.flush()
@@ -921,8 +1021,12 @@ def logs(run_dir: Annotated[Path, typer.Argument(help="a run's folder")],
                 sys.stdout.write(line)
                 sys.stdout.flush()
                 continue
-            if read_status(run_dir).get("state") in ("done", "failed"):
+            state = effective_state(run_dir, None)  # "running" with no live process: stopped
+            if state not in ("running", "pending"):
                 sys.stdout.write(f.read())
+                if state not in ("done", "failed"):
+                    err.print(f"the run is not running ({state}): nothing more will be "
+                              f"written; `soar run` resumes it", highlight=False)
                 return
             time.sleep(0.5)
 
@@ -950,19 +1054,22 @@ def show(
     cfg = read_json_object(run_dir / CONFIG)
     if cfg is None:
         raise SoarError(f"{run_dir} is not a run folder (no readable {CONFIG})")
-    if "sac" in cfg:  # a deep run: today's names (a folder made before a rename spells the old)
+    if isinstance(cfg.get("sac"), dict):  # a deep run: today's names (renamed fields)
         from soar_core.config import RunConfig
 
         try:
             cfg = RunConfig.from_dict(cfg).to_dict()
-        except (TypeError, KeyError, ValueError):
-            pass  # a config of another soar version: shown as written
+        except Exception:  # noqa: BLE001 - another soar version's, or damaged: shown as written
+            pass
     t = Table(title=f"{run_dir.name}", show_header=True)
     t.add_column("key")
     t.add_column("value")
     for section in ("", "sac", "loop", "method"):
         values = cfg.get(section, {}) if section else {k: v for k, v in cfg.items()
-                                                       if not isinstance(v, dict)}
+                                                       if not isinstance(v, dict)
+                                                       or k not in ("sac", "loop", "method")}
+        if not isinstance(values, dict):  # a damaged section: shown at the top level
+            continue
         for k, v in values.items():
             t.add_row(f"{section}.{k}" if section else k, _show(v))
     out.print(t)
@@ -976,18 +1083,19 @@ def show(
                  if isinstance(st.get("final_det_return"), float) else "")
               + (f", error: {st['error']}" if st.get("error") else ""), highlight=False)
     prov = read_json_object(run_dir / "provenance.json")
-    if prov:
-        git = prov.get("git") or {}
-        attempts = prov.get("attempts") or []
-        last = attempts[-1] if attempts else {}
+    if prov:  # any field may be damaged: a wrong type shows as missing
+        git = prov.get("git") if isinstance(prov.get("git"), dict) else {}
+        attempts = prov.get("attempts") if isinstance(prov.get("attempts"), list) else []
+        last = attempts[-1] if attempts and isinstance(attempts[-1], dict) else {}
         out.print(f"made by soar {prov.get('soar')}"
-                  + (f" at {git.get('commit', '?')[:12]}{' (dirty)' if git.get('dirty') else ''}"
+                  + (f" at {str(git.get('commit', '?'))[:12]}"
+                     f"{' (dirty)' if git.get('dirty') else ''}"
                      if git else "")
                   + f", {len(attempts)} attempt(s); last: {last.get('command', '?')} on "
                     f"{last.get('host', '?')} ({last.get('device', '?')}, "
                     f"{last.get('threads', '?')} threads), {last.get('started', '?')} to "
                     f"{last.get('ended', 'now')}", highlight=False, soft_wrap=True)
-        if prov.get("expert_data"):
+        if isinstance(prov.get("expert_data"), dict):
             e = prov["expert_data"]
             out.print(f"expert data: {e.get('path')} (sha256 {e.get('sha256_12')}, expert "
                       f"{e.get('expert_return')}, random {e.get('random_return')})",

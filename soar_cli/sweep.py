@@ -41,7 +41,7 @@ from soar_core.errors import SoarError, UsageError
 from soar_core.experts import expert_warnings
 from soar_core.loop import CHECKPOINT
 from soar_core.methods import parse_algo
-from soar_core.overrides import apply, check_keys, differences
+from soar_core.overrides import apply, check_inert, check_keys, differences
 from soar_core.results import (
     CONFIG,
     LOG,
@@ -76,6 +76,9 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
     `env` on such a method is an error); each `--set` key's values are one more axis."""
     sets = sets or []
     check_keys(sets, algos)
+    if clips and critics and set(critics) == {1} and any(parse_algo(a).soar for a in algos):
+        raise UsageError("--clip changes nothing with --critics 1 (L = 1: one critic pair has no "
+                         "ensemble std to clip); it would only rename the same runs")
     assignments = [dict(zip([k for k, _ in sets], combo, strict=True))
                    for combo in itertools.product(*[values for _, values in sets])]
     jobs: dict[str, Job] = {}
@@ -87,11 +90,14 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
         for env, seed, n_exp, reward, precision in itertools.product(
                 envs, seeds, experts, rewards, precisions or ["fp32"]):
             for L in (critics or [None]) if a.soar else [None]:
-                for clip in (clips or [None]) if a.soar else [None]:
+                # with one pair there is no ensemble std to clip: sigma would only rename it
+                axis = (clips or [None])[:1] if L == 1 else clips or [None]
+                for clip in axis if a.soar else [None]:
                     preset = resolve(algo, env, seed, steps, n_exp, L, clip, device,
                                      expert_root, reward, precision)
                     for assignment in assignments:
                         cfg = apply(preset, assignment)
+                        check_inert(cfg, assignment)
                         jobs.setdefault(cfg.run_id(), Job(cfg, out / cfg.dirname(),
                                                           differences(cfg, preset)))
     return list(jobs.values())

@@ -30,7 +30,7 @@ import numpy as np
 from soar_core import absorbing
 from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
-from soar_core.errors import SoarError
+from soar_core.errors import SoarError, UsageError
 from soar_core.experts import DEFAULT_ROOT, load_expert
 from soar_core.lazy import networks, torch
 from soar_core.methods import parse_algo
@@ -157,20 +157,53 @@ def evaluate(agent: Agent, episodes: int, deterministic: bool, seed: int) -> dic
     return out
 
 
-def record_video(agent: Agent, path: Path, deterministic: bool = True, seed: int = 0,
-                 max_steps: int | None = None, size: tuple[int, int] = (480, 360)) -> int:
-    """One episode rendered offscreen (MuJoCo's EGL where no display is set) to an mp4;
-    returns the number of frames. Needs `pip install soar[video]` (imageio-ffmpeg)."""
+def video_env(env_id: str, size: tuple[int, int] = (480, 360)) -> Any:
+    """An env of `env_id` that renders rgb_array frames, with its first frame drawn: made before
+    any episode runs, so that an env that cannot render here fails first, in one line. MuJoCo
+    envs render offscreen at `size` (EGL where no display is set); others (Pendulum-v1) through
+    their own rgb_array render, at their own size."""
     os.environ.setdefault("MUJOCO_GL", "egl" if not os.environ.get("DISPLAY") else "glfw")
     try:
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # noqa: F401
     except ImportError:
         raise SoarError("--video needs imageio-ffmpeg: pip install 'soar[video]'") from None
     import gymnasium as gym
 
+    info = env_info(env_id)
+    try:
+        try:
+            env = gym.make(env_id, render_mode="rgb_array", max_episode_steps=info.horizon,
+                           width=size[0], height=size[1])
+        except TypeError:  # not a MuJoCo env: no width/height, its own frame size
+            env = gym.make(env_id, render_mode="rgb_array", max_episode_steps=info.horizon)
+        env.reset(seed=0)
+        frame = env.render()
+    except Exception as e:  # noqa: BLE001 - a missing renderer (pygame, EGL) or display
+        text = " ".join(str(e).split())[:200] or type(e).__name__
+        raise UsageError(f"--video: {env_id} does not render here ({text})") from None
+    if not isinstance(frame, np.ndarray) or frame.ndim != 3:
+        raise UsageError(f"--video: {env_id} gives no rgb_array frames")
+    return env
+
+
+def check_video_path(path: Path) -> None:
+    """The video can be written where asked, checked before any episode runs."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise UsageError(f"--video {path}: no folder {folder}")
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f"--video {path}: the folder {folder} is not writable")
+
+
+def record_video(agent: Agent, path: Path, deterministic: bool = True, seed: int = 0,
+                 max_steps: int | None = None, size: tuple[int, int] = (480, 360),
+                 env: Any = None) -> int:
+    """One episode rendered to an mp4 (in `env`, from `video_env`, made here if not given);
+    returns the number of frames. Needs `pip install soar[video]` (imageio-ffmpeg)."""
+    import imageio_ffmpeg
+
     info = env_info(agent.env)
-    env = gym.make(agent.env, render_mode="rgb_array", max_episode_steps=info.horizon,
-                   width=size[0], height=size[1])
+    env = env if env is not None else video_env(agent.env, size)
     obs, _ = env.reset(seed=seed)
     frames = [env.render()]
     for _ in range(max_steps or info.horizon):
@@ -182,8 +215,9 @@ def record_video(agent: Agent, path: Path, deterministic: bool = True, seed: int
             break
     env.close()
     fps = int(env.metadata.get("render_fps", 30))
+    height, width = frames[0].shape[:2]
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.{int(time.time())}.tmp.mp4")
-    writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=fps, quality=7,
+    writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, quality=7,
                                          macro_block_size=8, ffmpeg_log_level="error")
     writer.send(None)
     for f in frames:

@@ -195,12 +195,21 @@ def read_meta(env_id: str, root: Path = DEFAULT_ROOT) -> dict[str, Any] | None:
 
 
 def read_carry(env_id: str, root: Path = DEFAULT_ROOT) -> dict[str, Any] | None:
-    """carry.json of an unfinished expert training (None: none, or unreadable)."""
+    """carry.json of an unfinished expert training (None: none, or unreadable, or its `step`
+    not a count); a `det_return` that is not a number is dropped."""
     try:
         info = json.loads((dataset_dir(env_id, root) / CARRY_INFO).read_text())
     except (json.JSONDecodeError, OSError, UnicodeDecodeError):
         return None
-    return info if isinstance(info, dict) else None
+    if not isinstance(info, dict):
+        return None
+    step = info.get("step", 0)
+    if not isinstance(step, int) or isinstance(step, bool) or step < 0:
+        return None
+    last = info.get("det_return")
+    if last is not None and (isinstance(last, bool) or not isinstance(last, (int, float))):
+        info = {k: v for k, v in info.items() if k != "det_return"}
+    return info
 
 
 def load_expert(env_id: str, root: Path = DEFAULT_ROOT, obs_dim: int | None = None,

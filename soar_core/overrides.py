@@ -11,7 +11,9 @@ grid has one spelling for them.
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import math
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from soar_core.config import RENAMED, LoopConfig, RunConfig
@@ -24,6 +26,44 @@ AT_LEAST_ONE = {"sac.batch_size", "sac.buffer_size", "loop.iteration_steps", "lo
                 "loop.eval_episodes", "loop.horizon", "loop.checkpoint_every",
                 "method.reward_steps", "method.bc_epochs", "method.bc_batch"}
 UNIT_INTERVAL = {"sac.gamma", "sac.polyak"}
+# Upper bounds: beyond them a value is a typo, not a plan (a buffer of 1e300 transitions would
+# pass a dry run and fail at its first allocation). Integers not named here: at most MAX_INT.
+MAX_INT = 10**9
+UPPER = {"sac.batch_size": 100_000, "sac.buffer_size": 100_000_000, "loop.rollouts": 10_000,
+         "loop.eval_episodes": 10_000, "loop.horizon": 1_000_000, "method.bc_batch": 1_000_000,
+         "method.reward_steps": 100_000}
+MAX_WIDTH, MAX_DEPTH = 65_536, 64  # hidden-layer sizes (`--set sac.hidden=256-256`)
+
+# Keys that change nothing for some runs: a `--set` of one would be a new run id computing the
+# same run (duplicate compute), so it is refused like an unknown key. Each rule takes the run's
+# resolved configuration and says why `key` is inert there (None: it matters); `*` matches any
+# field. A hyperparameter that acts only under some setting adds its rule here.
+Rule = Callable[[RunConfig], "str | None"]
+INERT: list[tuple[str, Rule]] = [
+    ("sac.*", lambda c: None if parse_algo(c.algo).method.uses_sac
+     else f"{c.algo} trains no SAC"),
+    ("sac.kappa", lambda c: "it weighs the ensemble std, and with L = 1 there is none"
+     if c.sac.critics == 1 else None),
+    ("sac.kappa", lambda c: "with sigma = 0 the std term is clipped to 0"
+     if c.sac.sigma <= 0 else None),
+]
+
+
+def inert_reason(key: str, cfg: RunConfig) -> str | None:
+    """Why `key` changes nothing in a run of `cfg` (None: it matters), by the INERT rules."""
+    for pattern, rule in INERT:
+        if fnmatch.fnmatchcase(key, pattern) and (why := rule(cfg)):
+            return why
+    return None
+
+
+def check_inert(cfg: RunConfig, keys: Iterable[str]) -> None:
+    """Refuse `--set` keys that change nothing in this run (exit 2), before anything runs."""
+    for key in keys:
+        why = inert_reason(key, cfg)
+        if why:
+            raise UsageError(f"--set {key} changes nothing for {cfg.algo} on {cfg.env} ({why}); "
+                             f"it would only be a new run id for the same run")
 
 
 def fields_of(algo: str) -> dict[str, dataclasses.Field]:
@@ -102,6 +142,12 @@ def convert(key: str, f: dataclasses.Field, raw: str) -> Any:
         want = {"int": "an integer", "float": "a finite number", "bool": "true or false"}.get(
             kind, "sizes like 64-64" if kind.startswith("tuple") else kind)
         raise UsageError(f"--set {key}={raw}: expected {want}") from None
+    high = UPPER.get(key, MAX_INT)
+    if isinstance(value, int) and not isinstance(value, bool) and value > high:
+        raise UsageError(f"--set {key}={raw}: must be at most {high:,}")
+    if isinstance(value, tuple) and (max(value) > MAX_WIDTH or len(value) > MAX_DEPTH):
+        raise UsageError(f"--set {key}={raw}: at most {MAX_DEPTH} layers of at most "
+                         f"{MAX_WIDTH:,} units")
     low = 1 if key in AT_LEAST_ONE else 0
     if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
         raise UsageError(f"--set {key}={raw}: must be >= {low}")

@@ -197,7 +197,9 @@ class SeedSAC:
 class NotPackable(Exception):
     """The seeds cannot step together: they are at different points (e.g. one was resumed from
     an older checkpoint), or the method trains no SAC (BC). `runs.execute_packed` then runs
-    them one after the other."""
+    them one after the other. `notes`: each seed's trainer notes, for its log."""
+
+    notes: list[list[str]] | None = None
 
 
 class PackedTrainer:
@@ -223,7 +225,9 @@ class PackedTrainer:
                                                     t.partial["steps_done"])))
                   for t in self.trainers}
         if len(points) != 1:
-            raise NotPackable(f"the seeds are at different points: {sorted(points)}")
+            e = NotPackable(f"the seeds are at different points: {sorted(points)}")
+            e.notes = [t.notes for t in self.trainers]  # e.g. a corrupt checkpoint set aside
+            raise e
 
         device = self.trainers[0].device
         self.sac = PackedSAC([t.sac for t in self.trainers],

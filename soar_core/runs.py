@@ -355,7 +355,9 @@ def execute_packed(cfg_dicts: list[dict[str, Any]], run_dirs: list[str],
         try:
             trainer = PackedTrainer(cfgs, dirs, Path(expert_root))
         except NotPackable as e:
-            for d in dirs:
+            for k, d in enumerate(dirs):
+                for note in (e.notes[k] if e.notes else []):  # the unpacked run will not see it
+                    log_event(d, note)
                 log_event(d, f"not packed ({e}): the seeds run one after the other")
             return {r: execute(c, r, expert_root, info, owner)
                     for c, r in zip(cfg_dicts, run_dirs, strict=True)}

@@ -56,7 +56,7 @@ def test_dry_run_counts_the_grid():
     res = soar("run", "--algos", "ml-irl,ml-irl-sa+soar", "--envs", "Hopper-v5,Walker2d-v5",
                "--seeds", "3", "--critics", "1,4", "--clip", "0.5,5", "--dry-run")
     assert res.exit_code == 0, res.output
-    assert "30 jobs" in res.output  # 2 envs x 3 seeds x (1 + 2 L x 2 sigma)
+    assert "24 jobs" in res.output  # 2 envs x 3 seeds x (1 + L=1 once + L=4 x 2 sigma)
 
 
 def test_list_json(monkeypatch):

@@ -196,7 +196,7 @@ def test_help_and_version_answer_without_importing_torch() -> None:
 @pytest.mark.parametrize("args", [
     ["list"], ["list", "--json"], ["show", "--algo", "rkl+soar", "--env", "Ant-v5"],
     ["run", "--algos", "rkl,rkl+soar,csil+soar,gail,bc", "--envs", "Hopper-v5,Ant-v5", "--seeds",
-     "2", "--set", "sac.kappa=0.5,1", "--dry-run"],
+     "2", "--set", "loop.eval_episodes=5,10", "--dry-run"],
 ])
 def test_list_and_dry_run_answer_without_loading_torch(args, tmp_path) -> None:
     code = ("import sys; from soar_cli.app import main; from soar_core.lazy import is_loaded\n"

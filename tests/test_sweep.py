@@ -46,8 +46,9 @@ GRID = (["ml-irl", "ml-irl+soar"], ["Pendulum-v1", "Hopper-v5"], [0, 1, 1], 2000
 
 def test_grid_axes_multiply_soar_methods_only(tmp_path):
     jobs = expand_grid(*GRID, tmp_path)
-    # per env and seed: ml-irl x 2 experts + ml-irl+soar x 2 experts x 4 L x 3 sigma
-    assert len(jobs) == 2 * 2 * (2 + 2 * 4 * 3)
+    # per env and seed: ml-irl x 2 experts + ml-irl+soar x 2 experts x (L = 1 once: sigma
+    # changes nothing there, issue 24 + 3 L x 3 sigma)
+    assert len(jobs) == 2 * 2 * (2 + 2 * (1 + 3 * 3))
     assert len({j.run_dir for j in jobs}) == len(jobs)
     base = [j.cfg for j in jobs if not j.cfg.soar]
     assert {c.sac.critics for c in base} == {1}
@@ -261,7 +262,7 @@ def test_dry_run_and_sbatch_parsing(tmp_path):
                               "--experts", "1,16", "--backend", "slurm", "--parallel", "8",
                               "--dry-run", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    n = 5 * (2 + 2 * 4 * 3)
+    n = 5 * (2 + 2 * (1 + 3 * 3))  # L = 1 runs once: sigma changes nothing there
     assert f"{n} jobs" in res.output and "at most 8 at once" in res.output
     assert not any(tmp_path.iterdir())
     assert parse_sbatch(["constraint=v100", "--gres=gpu:1", "requeue"]) == {
