@@ -35,7 +35,7 @@ def test_the_dry_run_ends_with_core_hours_per_env_and_algo_and_in_total(tmp_path
     text = dry("--algos", "ml-irl,ml-irl+soar", "--envs", "Hopper-v5", "--seeds", "3",
                "--steps", "300000", "--out", str(tmp_path))
     lines = text.strip().splitlines()
-    per = {l.split(":")[0].strip(): float(l.split(":")[1]) for l in lines[-3:-1]}
+    per = {ln.split(":")[0].strip(): float(ln.split(":")[1]) for ln in lines[-3:-1]}
     total = float(lines[-1].split(":")[1].split()[0])
     want = {a: 3 * core_hours(resolve(a, "Hopper-v5", 0, 300_000))
             for a in ("ml-irl", "ml-irl+soar")}
@@ -60,7 +60,7 @@ def test_a_piped_dry_run_prints_every_value_whole(tmp_path) -> None:
     """CliRunner's stdout is not a terminal: tab-separated rows, nothing cut."""
     text = dry("--algos", "ml-irl+soar", "--envs", "Pendulum-v1", "--seeds", "2",
                "--set", "method.reward_lr=0.02", "--out", str(tmp_path))
-    rows = [l.split("\t") for l in text.splitlines() if "\t" in l]
+    rows = [ln.split("\t") for ln in text.splitlines() if "\t" in ln]
     header, body = rows[0], rows[1:]
     assert header[:2] == ["env", "algo"] and len(body) == 2
     for r in body:
@@ -69,3 +69,26 @@ def test_a_piped_dry_run_prints_every_value_whole(tmp_path) -> None:
         assert r[-1].startswith("Pendulum-v1__ml-irl+soar__s") and len(r[-1].split("__")[-1]) == 12
         assert "method.reward_lr=0.02" in r[header.index("--set (differs from the preset)")]
     assert "…" not in text
+
+
+def test_status_json_records_carry_env_algo_seed_progress_and_eta(tmp_path) -> None:
+    from conftest import tiny_job
+
+    from soar_cli.sweep import run_sweep
+
+    done, half = tiny_job(tmp_path, seed=0), tiny_job(tmp_path, seed=1, iterations=4)
+    run_sweep([done], "debug", 1, False)
+    # the second run: two of its four iterations, as a stopped run leaves them
+    from soar_core.runs import StopRun, execute
+
+    def stop_after_two(row):
+        if row["iteration"] == 2:
+            raise StopRun("test")
+
+    execute(half.cfg.to_dict(), str(half.run_dir), on_iteration=stop_after_two)
+    res = CliRunner().invoke(app, ["status", str(tmp_path), "--json"])
+    records = {r["seed"]: r for r in json.loads(res.output[res.output.index("{"):])["runs"]}
+    assert records[0]["env"] == "Pendulum-v1" and records[0]["algo"] == "ml-irl"
+    assert records[0]["progress"] == 1.0 and records[0]["eta_s"] is None
+    assert records[1]["progress"] == pytest.approx(0.5) and records[1]["eta_s"] > 0
+    assert records[1]["steps_per_s"] > 0
