@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -54,6 +55,15 @@ def env_info(env_id: str) -> EnvInfo:
     hint = did_you_mean(env_id, names) or did_you_mean(env_id, list(gym.registry))
     raise UsageError(f"unknown environment '{env_id}'{hint} (soar's: {', '.join(names)}; any "
                      f"registered Gymnasium id with Box spaces works too)")
+
+
+def listed_envs(expert_root: Path) -> list[str]:
+    """What `soar list` shows: soar's table, then every other Gymnasium id with a folder in
+    expert_root (an expert collected for it)."""
+    extra = sorted(d.name for d in expert_root.iterdir()
+                   if d.is_dir() and d.name not in ENVIRONMENTS and d.name in gym.registry) \
+        if expert_root.is_dir() else []
+    return [*ENVIRONMENTS, *extra]
 
 
 @functools.cache

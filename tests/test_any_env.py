@@ -50,3 +50,18 @@ def test_a_swimmer_sac_run_completes(tmp_path) -> None:
     assert json.loads((run / "status.json").read_text())["state"] == "done"
     curve = pd.read_parquet(run / "curve.parquet")
     assert list(curve["step"]) == [200, 400] and curve["det_return"].notna().all()
+
+
+def test_soar_list_shows_an_env_outside_the_table_once_it_has_expert_data(tmp_path) -> None:
+    res = CliRunner().invoke(app, ["list", "--json", "--expert-dir", str(tmp_path)])
+    assert "Swimmer-v5" not in json.loads(res.output)["environments"]
+    (tmp_path / "Swimmer-v5").mkdir()
+    (tmp_path / "Swimmer-v5" / "meta.json").write_text(json.dumps(
+        {"env": "Swimmer-v5", "episodes": 4, "expert_return": 300.0, "random_return": 0.0}))
+    res = CliRunner().invoke(app, ["list", "--json", "--expert-dir", str(tmp_path)])
+    data = json.loads(res.output)
+    assert "Swimmer-v5" in data["environments"]
+    info = next(e for e in data["environment_info"] if e["id"] == "Swimmer-v5")
+    assert (info["obs_dim"], info["act_dim"], info["horizon"]) == (8, 2, 1000)
+    (entry,) = [e for e in data["experts"] if e["env"] == "Swimmer-v5"]
+    assert entry["problem"] == "demos.npz missing"
