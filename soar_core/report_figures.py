@@ -574,7 +574,8 @@ def profile_figure(data: _Data, n_boot: int, seed: int) -> Figure | None:
         (line,) = ax.plot(taus, frac, color=st["color"], ls=st["linestyle"], lw=1.4,
                           marker=st["marker"], ms=3.5, markevery=max(1, taus.size // 6),
                           gid=f"mean|{m}")  # fmt: skip
-        ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
+        if sum(t.size for t in ts) >= MIN_BAND_SEEDS:  # a band from 2 runs means nothing
+            ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
         entries[f"{labels[m]} ({sum(t.size for t in ts)} runs)"] = line
     if taus[0] <= 1.0 <= taus[-1]:
         entries["expert"] = ax.axvline(1.0, color="0.2", ls=":", lw=0.9)
@@ -688,7 +689,7 @@ def tabular_figure(data: _Data, warnings: list[str]) -> Figure | None:
     tab["L"] = tab["critics"].fillna(1)
     rules = sorted(tab["rule"].unique())
     lvals = sorted(tab["L"].unique())
-    fig, axes, spare = _panels(len(rules), 3.0, 2.5)
+    fig, axes, spare = _panels(len(rules), *((4.2, 3.0) if len(rules) == 1 else (3.0, 2.5)))
     expert = data.scores.get(TABULAR_ENV, (float("nan"), float("nan")))
     has_mix = "mixture_return" in tab.columns
     handles: dict[float, Any] = {}
