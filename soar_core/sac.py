@@ -80,7 +80,6 @@ class SAC:
         self.actor = networks.TanhGaussianActor(obs_dim, act_dim, cfg.hidden, low, high).to(device)
         if cfg.ensemble not in ENSEMBLES:
             raise ValueError(f"ensemble must be one of {ENSEMBLES}, got {cfg.ensemble!r}")
-        self.ensemble = cfg.ensemble
         critics = (cfg.ensemble, self.L, obs_dim + act_dim, cfg.hidden, cfg.dropout)
         self.critic = networks.critic_ensemble(*critics).to(device)
         self.target = networks.critic_ensemble(*critics).to(device)
@@ -104,6 +103,11 @@ class SAC:
             raise ValueError(f"precision bf16 is for the independent ensemble, not {self.ensemble}")
         self.act_scale, self.act_bias = self.actor.scale, self.actor.bias
         self._low_buffers: dict[int, tuple[torch.Tensor, list[torch.Tensor]]] = {}
+
+    @property
+    def ensemble(self) -> str:
+        """`sac.ensemble`, read from the config (`PackedSAC` builds no critics of its own)."""
+        return self.cfg.ensemble
 
     def q_pairs(self, obs: torch.Tensor, act: torch.Tensor, net: torch.nn.Module | None = None,
                 detach: bool = False) -> torch.Tensor:
