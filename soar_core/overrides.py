@@ -3,9 +3,9 @@
 Keys name a field of the run's configuration: `sac.<field>` (SACConfig), `loop.<field>`
 (LoopConfig) or `method.<field>` (the method's own Config, e.g. `method.reward_lr`). Values are
 converted to the field's type (a tuple of ints is written `64-64`); an unknown key is an error
-that names the nearest valid one, and so is a key the chosen method does not have. Three fields
-have their own options (`--critics`, `--clip`, `--precision`) and are refused here, so that a
-grid has one spelling for them.
+that names the nearest valid one, and so is a key the chosen method does not have. Four fields
+have their own options (`--critics`, `--clip`, `--precision`, `--ensemble`) and are refused
+here, so that a grid has one spelling for them.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from soar_core.errors import UsageError, did_you_mean
 from soar_core.methods import parse_algo
 from soar_core.sac import SACConfig
 
-OWN_OPTIONS = {"sac.critics": "--critics", "sac.sigma": "--clip", "sac.precision": "--precision"}
+OWN_OPTIONS = {"sac.critics": "--critics", "sac.sigma": "--clip", "sac.precision": "--precision",
+               "sac.ensemble": "--ensemble"}
 AT_LEAST_ONE = {"sac.batch_size", "sac.buffer_size", "loop.iteration_steps", "loop.rollouts",
                 "loop.eval_episodes", "loop.horizon", "loop.checkpoint_every",
                 "method.reward_steps", "method.bc_epochs", "method.bc_batch"}

@@ -36,9 +36,11 @@ KNOWN_BASES = (
 # Columns that tell runs of one algo apart (grid axes of a sweep) and their short labels.
 # Numeric ones are coerced to numbers; "experts" is the number of expert trajectories.
 CONFIG_AXES = (("critics", "L"), ("clip", "σ"), ("optimism", "opt"), ("trajectory", "traj"),
-               ("experts", "experts"), ("critic_reward", "critic reward"), ("precision", "prec"))
+               ("experts", "experts"), ("critic_reward", "critic reward"), ("precision", "prec"),
+               ("ensemble", "ens"))
 NUMERIC_AXES = ("critics", "clip", "experts")
-PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward", "precision")  # X+soar / X agree
+PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward", "precision",
+             "ensemble")  # X+soar / X agree
 ENV_REWARD_TAG = " [env-reward critics]"  # the paper-code mode, named in every label that has it
 
 
@@ -306,6 +308,8 @@ def _clean(df: pd.DataFrame, warnings: list[str],
     for col in ("critics", "clip"):
         if col not in df.columns:
             df[col] = np.nan
+    if "ensemble" in df.columns:  # rows written before the column: the independent ensemble
+        df["ensemble"] = df["ensemble"].fillna("independent")
     for col, _ in CONFIG_AXES:
         if col in NUMERIC_AXES and col in df.columns:
             df[col] = pd.to_numeric(df[col], errors="coerce").astype(float)
