@@ -74,7 +74,7 @@ def parse_list(text: str | None, kind: type, name: str) -> list | None:
 
 # Upper bounds of numeric options: beyond them a value is a typo, not a plan (and some would
 # exhaust memory before failing).
-LIMITS = {"seeds": 2**31 - 1, "seed count": 100_000, "steps": 10**9, "experts": 100_000,
+LIMITS = {"trials": 100_000, "seeds": 2**31 - 1, "seed count": 100_000, "steps": 10**9, "experts": 100_000,
           "critics": 64, "tabular critics": 1000, "workers": 1024, "threads": 1024,
           "parallel": 100_000, "time-min": 366 * 24 * 60, "cpus": 1024, "gpus": 64,
           "mem-gb": 100_000, "n-boot": 100_000, "episodes": 100_000, "iterations": 100_000,
@@ -182,6 +182,62 @@ def slurm_options(backend: str, parallel, partition, time_min, cpus, gpus, mem_g
                         parallel=parallel, sbatch=parse_sbatch(sbatch))
 
 
+def print_rows(title: str, columns: list[str], rows: list[list[str]]) -> None:
+    """A table that never cuts a value: on a terminal a rich table whose cells fold; piped or
+    redirected, tab-separated lines (a header, then one line per row) that tools can read."""
+    if not out.is_terminal:
+        print("\t".join(columns))
+        for r in rows:
+            print("\t".join(r))
+        sys.stdout.flush()
+        return
+    t = Table(title=title)
+    for col in columns:
+        t.add_column(col, overflow="fold")
+    for r in rows:
+        t.add_row(*r)
+    out.print(t)
+
+
+def plan_costs(jobs: list) -> tuple[dict[tuple[str, str], float], float, list[str]]:
+    """Core-hours per (env, algo), in total, and the envs whose speed is a guess."""
+    from soar_core.costs import core_hours, measured
+
+    per: dict[tuple[str, str], float] = {}
+    for j in jobs:
+        key = (j.cfg.env, j.cfg.algo)
+        per[key] = per.get(key, 0.0) + core_hours(j.cfg)
+    guessed = sorted({j.cfg.env for j in jobs if not measured(j.cfg.env)})
+    return per, sum(per.values()), guessed
+
+
+def print_cost(jobs: list) -> None:
+    """The dry run's last lines: what the plan costs in core-hours on this machine."""
+    per, total, guessed = plan_costs(jobs)
+    out.print("estimated core-hours (one thread per run; speeds measured on this 2-core AMD EPYC "
+              "machine, scaled by L" + (f"; {', '.join(guessed)}: not measured, a guess" if guessed
+                                        else "") + "):", highlight=False, soft_wrap=True)
+    for (env, algo), h in sorted(per.items()):
+        out.print(f"  {env} {algo}: {h:,.1f}", highlight=False, soft_wrap=True)
+    out.print(f"  total: {total:,.1f} core-hours", highlight=False)
+
+
+def plan_json(jobs: list, out_dir: Path) -> dict[str, Any]:
+    """`soar run --dry-run --json`: every run of the plan and its estimated cost."""
+    from soar_core.costs import core_hours
+
+    per, total, guessed = plan_costs(jobs)
+    return {"out": str(out_dir), "runs": [
+        {"env": j.cfg.env, "algo": j.cfg.algo, "seed": j.cfg.seed, "steps": j.cfg.steps,
+         "critics": j.cfg.sac.critics, "sigma": j.cfg.sac.sigma, "experts": j.cfg.experts,
+         "critic_reward": j.cfg.critic_reward, "run_id": j.cfg.run_id(),
+         "run_dir": str(j.run_dir), "set": {k: _show(v) for k, v in j.changed.items()},
+         "core_hours": core_hours(j.cfg)} for j in jobs],
+        "core_hours": {"total": total, "per_env_algo": [
+            {"env": e, "algo": a, "core_hours": h} for (e, a), h in sorted(per.items())],
+            "guessed_envs": guessed}}
+
+
 # ---------------------------------------------------------------------------------- run
 @app.command()
 @one_line_errors
@@ -205,6 +261,10 @@ def run(
              "learned only")] = "learned",
     precision: Annotated[str, typer.Option(
         help="fp32 | bf16 (hidden-layer matmuls in bfloat16; list = grid axis)")] = "fp32",
+    ensemble: Annotated[str, typer.Option(
+        help="the critic ensemble: independent (L pairs, the paper) | dropout (one DroQ pair, L "
+             "dropout passes; rate sac.dropout) | shared (one trunk, L pairs of heads); list = "
+             "grid axis")] = "independent",
     set_: Annotated[list[str] | None, typer.Option(
         "--set", help="any hyperparameter KEY=V1,V2,... (dotted: sac.kappa=0.5,1,2, "
                       "method.reward_lr=1e-3, loop.eval_episodes=10; repeatable; each list a "
@@ -232,6 +292,8 @@ def run(
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda | cuda:N")] = "auto",
     dry_run: Annotated[bool, typer.Option(help="print the grid and exit")] = False,
+    json_: Annotated[bool, typer.Option(
+        "--json", help="with --dry-run: the plan as JSON (runs, core-hours)")] = False,
     force: Annotated[bool, typer.Option(help="rerun finished runs")] = False,
     keep_best: Annotated[bool, typer.Option(
         help="also keep the agent of each run's best deterministic evaluation (agent_best.pt; "
@@ -239,6 +301,10 @@ def run(
     tensorboard: Annotated[bool, typer.Option(
         help="also write each run's rows as TensorBoard scalars (RUN/tensorboard/; pip install "
              "'soar[tensorboard]')")] = False,
+    wandb: Annotated[bool, typer.Option(
+        help="also log each run to Weights & Biases: its scalars, config and provenance, one W&B "
+             "run per run grouped by configuration (WANDB_MODE=offline works with no network; "
+             "pip install 'soar[wandb]')")] = False,
     optimism: Annotated[str, typer.Option(help="tabular: mean-std | min")] = "mean-std",
     beta: Annotated[float, typer.Option(help="tabular: std weight of mean-std")] = 1e-3,
     n_actions: Annotated[int, typer.Option(help="tabular: actions of the hard MDP")] = 20,
@@ -265,10 +331,11 @@ def run(
     return _run(**opts)
 
 
-def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, set_,
+def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, ensemble,
+         set_,
          backend, workers, threads, seeds_per_job, parallel, partition, time_min, cpus, gpus,
-         mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, force, keep_best,
-         tensorboard, optimism,
+         mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, json_, force, keep_best,
+         tensorboard, wandb, optimism,
          beta, n_actions, epsilon, gamma, iterations, trajectory) -> None:
     """`soar run` once its options (and a study file's) are known."""
     if algos is None:
@@ -314,15 +381,22 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                        positive(parse_list(critics, int, "critics"), "critics"),
                        positive(parse_list(clip, float, "clip"), "clip", strict=False),
                        out_dir, device, expert_dir, parse_list(critic_reward, str, "critic-reward"),
-                       parse_list(precision, str, "precision"), parse_set(set_))
+                       parse_list(precision, str, "precision"), parse_set(set_),
+                       ensembles=parse_list(ensemble, str, "ensemble"))
     if tensorboard:
         try:
             import tensorboard as _  # noqa: F401
         except ImportError:
             raise UsageError("--tensorboard needs TensorBoard: pip install 'soar[tensorboard]'"
                              ) from None
+    if wandb:
+        try:
+            import wandb as _  # noqa: F401
+        except ImportError:
+            raise UsageError("--wandb needs Weights & Biases: pip install 'soar[wandb]'") from None
     for j in jobs:  # not part of the run id: what is kept or logged changes nothing computed
         j.cfg.loop.keep_best, j.cfg.loop.tensorboard = keep_best, tensorboard
+        j.cfg.loop.wandb = wandb
     short = sorted({(j.cfg.env, j.cfg.loop.update_after) for j in jobs
                     if j.cfg.steps <= j.cfg.loop.update_after})
 
@@ -331,22 +405,28 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
             err.print(f"[yellow]warning:[/yellow] {env}: --steps {steps} is within the {warm} "
                       f"random-action warm-up, so no SAC update happens", highlight=False)
 
+    if json_ and not dry_run:
+        raise UsageError("--json is for --dry-run (the plan as data); `soar status DIR --json` "
+                         "reports runs")
     if dry_run:
+        if json_:
+            out.print_json(json.dumps(plan_json(jobs, out_dir)))
+            return
         warm_up_warnings()
-        t = Table(title=f"{len(jobs)} job(s) -> {out_dir}")
         changed = any(j.changed for j in jobs)
-        for col in ("env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
-                    *(["--set (differs from the preset)"] if changed else []), "run"):
-            t.add_column(col)
+        rows = []
         for j in jobs:
             c = j.cfg
             diff = [" ".join(f"{k}={_show(v)}" for k, v in j.changed.items())
                     or "(the preset's values)"] if changed else []
-            t.add_row(c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
-                      f"{c.sac.sigma:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
-                      c.dirname())
-        out.print(t)
+            rows.append([c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
+                         f"{c.sac.sigma:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
+                         c.dirname()])
+        print_rows(f"{len(jobs)} job(s) -> {out_dir}",
+                   ["env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
+                    *(["--set (differs from the preset)"] if changed else []), "run"], rows)
         out.print(f"{len(jobs)} jobs")
+        print_cost(jobs)
         for line in missing_experts(jobs, expert_dir):
             err.print(f"[yellow]missing:[/yellow] {line}", highlight=False, soft_wrap=True)
         if seeds_per_job > 1:
@@ -718,11 +798,11 @@ def collect_on_slurm(envs: list[str], steps: int | None, episodes: int, seed: in
 
 # --------------------------------------------------------------------------------- list
 def expert_entries(root: Path) -> list[dict]:
-    from soar_core.envs import ENVIRONMENTS
+    from soar_core.envs import listed_envs
     from soar_core.experts import read_meta
 
     rows = []
-    for env in ENVIRONMENTS:
+    for env in listed_envs(root):
         try:
             meta = read_meta(env, root)
         except SoarError:
@@ -752,7 +832,7 @@ def list_(
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
-    from soar_core.envs import ENVIRONMENTS, TABULAR_ENVS
+    from soar_core.envs import TABULAR_ENVS, env_info, listed_envs
     from soar_core.experts import read_carry
     from soar_core.hyperparams import env_hyperparams
     from soar_core.methods import METHODS, algorithm_names
@@ -770,7 +850,7 @@ def list_(
              "expert_steps": env_hyperparams(i.env_id).expert_steps, "cheap": i.cheap,
              "hyperparams": dataclasses.asdict(env_hyperparams(i.env_id)),
              "carry": read_carry(i.env_id, expert_dir)}  # an unfinished expert training
-            for i in ENVIRONMENTS.values()]
+            for i in map(env_info, listed_envs(expert_dir))]
     experts = expert_entries(expert_dir)
     from soar_core.tabular import ENV_ID, TabularConfig
 
@@ -782,7 +862,7 @@ def list_(
     if as_json:
         print(json.dumps({"algorithms": algorithm_names() + ["tabular", "tabular+soar"],
                           "methods": methods, "tabular": tabular,
-                          "environments": list(ENVIRONMENTS) + list(TABULAR_ENVS),
+                          "environments": listed_envs(expert_dir) + list(TABULAR_ENVS),
                           "environment_info": envs, "experts": experts,
                           "references": reference_info()}, default=str))
         return
@@ -802,8 +882,11 @@ def list_(
               f"the paper's provable algorithm (Alg. 2-4) on {ENV_ID} only")
     out.print(t)
     out.print("--critic-reward env trains the critics on the stored env reward, as the paper's "
-              "public code does (default: learned). SQIL, GAIL and BC are unaffected: "
-              "learned only. BC: the public script's budget, 10,000 epochs of batches of 1000.")
+              "public code does (default: learned): the learned reward then never reaches the "
+              "policy, so such a run is RL on the true reward, and X against X+soar with env "
+              "critics asks whether optimism helps plain RL, not imitation. SQIL, GAIL and BC "
+              "are unaffected: learned only. BC: the public script's budget, 10,000 epochs of "
+              "batches of 1000.")
     t = Table(title="environments")
     for col in ("id", "obs", "act", "T", "default steps", "expert steps", "expert data"):
         t.add_column(col)
@@ -1130,6 +1213,94 @@ def _version(value: bool) -> None:
         where = f" (git {git['commit'][:12]}{', dirty' if git['dirty'] else ''})" if git else ""
         print(f"soar {version()}{where}")
         raise typer.Exit()
+
+
+# --------------------------------------------------------------------------------- tune
+@app.command()
+@one_line_errors
+def tune(
+    algos: Annotated[str, typer.Option(help="the method to tune (one), e.g. ml-irl+soar")],
+    envs: Annotated[str, typer.Option(help="the env to tune on (one)")],
+    search: Annotated[list[str], typer.Option(
+        help="KEY=KIND:ARGS (repeatable), KIND loguniform:LOW:HIGH | uniform:LOW:HIGH | "
+             "int:LOW:HIGH | categorical:a,b,c; keys as --set takes them")],
+    trials: Annotated[int, typer.Option(help="finished trials (complete or pruned) to reach")] = 20,
+    objective: Annotated[str, typer.Option(
+        help="auc (mean deterministic return over the evaluations) | final (the last one)")
+    ] = "auc",
+    steps: Annotated[int | None, typer.Option(help="policy-phase env steps per trial")] = None,
+    seed: Annotated[int, typer.Option(help="the training seed of every trial")] = 0,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="fixed hyperparameters KEY=VALUE for every trial (one value each)")] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="study folder (trials/, study.db, "
+                                                        "best.yaml)")] = Path("results/tune"),
+    storage: Annotated[str, typer.Option(
+        help="sqlite (OUT/study.db) | journal (OUT/study.journal, for shared file systems) | an "
+             "Optuna storage URL")] = "sqlite",
+    study_name: Annotated[str | None, typer.Option(help="default: ALGO__ENV")] = None,
+    backend: Annotated[str, typer.Option(help="debug (in this process) | local | slurm")
+                       ] = "local",
+    workers: Annotated[int, typer.Option(help="workers filling the study at once")] = 1,
+    threads: Annotated[int, typer.Option(help="torch threads per worker")] = 1,
+    startup_trials: Annotated[int, typer.Option(help="trials before the median pruner prunes")
+                              ] = 3,
+    sampler_seed: Annotated[int, typer.Option(help="seed of Optuna's TPE sampler")] = 0,
+    partition: Partition = None,
+    time_min: TimeMin = None,
+    expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
+) -> None:
+    """Hyperparameter search with Optuna (rl-zoo's --optimize): each trial an ordinary run
+    folder, a median pruner fed by every evaluation, the best written as a study file."""
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise UsageError("soar tune needs Optuna: pip install 'soar[tune]'") from None
+    from soar_cli import tune as t
+    from soar_core.overrides import check_keys, parse_set
+
+    folder_option(out_dir, "out")
+    positive_options(("trials", trials), ("steps", steps), ("workers", workers),
+                     ("threads", threads))
+    if objective not in t.OBJECTIVES:
+        raise UsageError(f"--objective must be one of {', '.join(t.OBJECTIVES)}, got '{objective}'")
+    if backend not in ("debug", "local", "slurm"):
+        raise UsageError(f"--backend must be debug, local or slurm, got '{backend}'")
+    for name, text in (("algos", algos), ("envs", envs)):
+        if "," in text or not text.strip():
+            raise UsageError(f"--{name}: soar tune tunes one {name[:-1]} at a time, got '{text}'")
+    algo, env = algos.strip(), envs.strip()
+    searches = t.parse_search(search)
+    fixed = parse_set(set_)
+    if any(len(v) > 1 for _, v in fixed):
+        raise UsageError("--set in soar tune fixes one value per key (the search is --search)")
+    overlap = {k for k, _ in fixed} & {s.key for s in searches}
+    if overlap:
+        raise UsageError(f"--set and --search both name {', '.join(sorted(overlap))}")
+    check_keys([*fixed, *((s.key, list(s.args)) for s in searches)], [algo])
+    spec = t.TuneSpec(algo, env, seed, steps, searches, {k: v[0] for k, v in fixed}, trials,
+                      objective, out_dir, storage, study_name or f"{algo}__{env}", expert_dir,
+                      startup_trials, sampler_seed, threads)
+    t.preset(spec)  # an unknown method or env, or missing expert data, fails here
+    out_dir.mkdir(parents=True, exist_ok=True)
+    recovered = t.recover(spec)
+    if recovered:
+        err.print(f"{recovered} trial(s) left running by a killed study: enqueued again (their "
+                  f"run folders resume)", highlight=False)
+    err.print(f"soar tune: {algo} on {env}, {trials} trials ({objective}), study "
+              f"{spec.study_name} in {spec.storage}, {workers} {backend} worker(s)", highlight=False)
+    t.run_workers(spec, backend, workers, partition, time_min)
+    study = spec.study()
+    best = study.best_trial
+    path = t.best_study_file(spec, study)
+    table = Table(title=f"best of {t.counted(study)} trials: {objective} {best.value:.4g} "
+                        f"(trial {best.number})")
+    for col in ("key", "value"):
+        table.add_column(col)
+    for k, v in best.params.items():
+        table.add_row(k, _show(v))
+    out.print(table)
+    out.print(f"run folder {best.user_attrs.get('run_dir')}; study file {path} "
+              f"(`soar run --study {path}`)", highlight=False, soft_wrap=True)
 
 
 @app.callback()

@@ -47,6 +47,7 @@ from soar_core.results import (
     LOG,
     atomic_write_text,
     read_curve,
+    read_json_object,
     read_status,
     run_curve_problem,
     write_status,
@@ -70,7 +71,8 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
                 out: Path, device: str = "auto", expert_root: Path = Path("expert_data"),
                 critic_rewards: list[str] | None = None,
                 precisions: list[str] | None = None,
-                sets: list[tuple[str, list[str]]] | None = None) -> list[Job]:
+                sets: list[tuple[str, list[str]]] | None = None,
+                ensembles: list[str] | None = None) -> list[Job]:
     """Every grid point once; the L and sigma axes multiply +soar methods only, the
     critic-reward axis the methods it applies to (others run `learned` only; asking only for
     `env` on such a method is an error); each `--set` key's values are one more axis."""
@@ -87,14 +89,15 @@ def expand_grid(algos: list[str], envs: list[str], seeds: list[int], steps: int 
         a = parse_algo(algo)
         rewards = critic_rewards if a.method.env_critics_apply or critic_rewards == ["env"] \
             else ["learned"]
-        for env, seed, n_exp, reward, precision in itertools.product(
-                envs, seeds, experts, rewards, precisions or ["fp32"]):
+        for env, seed, n_exp, reward, precision, ensemble in itertools.product(
+                envs, seeds, experts, rewards, precisions or ["fp32"],
+                ensembles or ["independent"]):
             for L in (critics or [None]) if a.soar else [None]:
                 # with one pair there is no ensemble std to clip: sigma would only rename it
                 axis = (clips or [None])[:1] if L == 1 else clips or [None]
                 for clip in axis if a.soar else [None]:
                     preset = resolve(algo, env, seed, steps, n_exp, L, clip, device,
-                                     expert_root, reward, precision)
+                                     expert_root, reward, precision, ensemble)
                     for assignment in assignments:
                         cfg = apply(preset, assignment)
                         check_inert(cfg, assignment)
@@ -202,11 +205,20 @@ def status_records(run_dirs: list[Path], alive: set[str] | None = None) -> list[
     for d in run_dirs:
         curve, st = read_curve(d), read_status(d)
         last = curve.iloc[-1] if curve is not None and len(curve) else None
-        state = states[d]
+        state, total = states[d], _total_steps(d)
+        cfg = read_json_object(d / "config.json") or {}
+        step = None if last is None else int(last["step"])
+        rate = None if last is None or float(last.get("wall_time_s", 0)) <= 0 else \
+            step / float(last["wall_time_s"])
         out.append({
             "run": d.name, "path": str(d), "state": state,
             "counted_as": state if state in COUNT_KEYS else "pending",
-            "step": None if last is None else int(last["step"]), "steps": _total_steps(d),
+            "env": cfg.get("env"), "algo": cfg.get("algo"), "seed": cfg.get("seed"),
+            "step": step, "steps": total,
+            "progress": None if step is None or not total else min(step / total, 1.0),
+            "steps_per_s": rate,
+            "eta_s": None if rate is None or not total or state == "done" else
+            max(total - step, 0) / rate,
             "det_return": None if last is None else float(last["det_return"]),
             "error": st.get("error"), "log": str(d / "log.txt"), "note": _note(d, state, st)})
     return out

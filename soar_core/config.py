@@ -21,13 +21,14 @@ from soar_core.sac import SACConfig
 SCHEMA_VERSION = 2
 CRITIC_REWARDS = ("learned", "env")  # what the critics train on: r_theta, or the stored env reward
 # LoopConfig fields not in run ids: when state is saved changes nothing a run computes
-CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "tensorboard")
+CHECKPOINT_FIELDS = ("checkpoint_every", "checkpoint_minutes", "keep_best", "tensorboard", "wandb")
 # Fields added after a schema version, with the value that reproduces what runs computed before
 # them: at that value a field is left out of the run id, so adding it renames no finished run.
 # A new field with a default that keeps today's behaviour goes here (tests/test_hyperparameters.py
 # pins the ids of a fixed set of configurations).
 ID_NEUTRAL: dict[str, Any] = {"expert_data": "", "loop.absorbing": False,
-                               "method.reward_center": False, "method.reward_zero_init": False}
+                               "method.reward_center": False, "method.reward_zero_init": False,
+                               "sac.ensemble": "independent", "sac.dropout": 0.01}
 # Fields renamed after schema 2 without a change of meaning (new dotted name -> old). Run ids hash
 # the old spelling and configs saved with it load, so a rename renames no finished run.
 RENAMED: dict[str, str] = {"sac.sigma": "sac.clip", "method.reward_bound": "method.reward_clip",
@@ -52,6 +53,7 @@ class LoopConfig:
     checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
     keep_best: bool = False  # also keep the agent of the best deterministic evaluation
     tensorboard: bool = False  # also write each row as TensorBoard scalars (run_dir/tensorboard)
+    wandb: bool = False  # also log each row to a Weights & Biases run (soar_core/tracking.py)
 
 
 @dataclass

@@ -112,6 +112,7 @@ class Trainer:
         self._t0 = time.perf_counter()
         self.last_checkpoint = time.monotonic()
         self._tb: Any = None  # TensorBoard writer, made on the first row (--tensorboard)
+        self._wandb: Any = None  # the W&B run, made on the first row (--wandb); False: failed
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
         # where this attempt started, for the steps/s and ETA of the log's iteration lines
@@ -204,6 +205,9 @@ class Trainer:
         if self._tb:
             with contextlib.suppress(Exception):  # bookkeeping never fails a finished run
                 self._tb.close()
+        if self._wandb:
+            with contextlib.suppress(Exception):
+                self._wandb.finish()
 
     def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
         """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
@@ -228,6 +232,8 @@ class Trainer:
             append_log(self.run_dir, self.progress_line(row))
             if cfg.loop.tensorboard:
                 self.scalars(row)
+            if cfg.loop.wandb:
+                self.track(row)
             if cfg.loop.keep_best and row["det_return"] > max(
                     (r["det_return"] for r in self.rows[:-1]), default=-math.inf):
                 save_agent(self.run_dir, agent_state(cfg, self.sac, self.method, row), best=True)
@@ -269,6 +275,26 @@ class Trainer:
                     self._tb.close()
             self._tb = False
 
+    def track(self, row: dict[str, Any]) -> None:
+        """The row to this run's W&B run (`soar_core.tracking`); a failure is one warning in the
+        log and no more tracking this attempt, never a failed run."""
+        if self._wandb is False:
+            return
+        try:
+            if self._wandb is None:
+                from soar_core.tracking import WandbRun
+
+                self._wandb = WandbRun(self.cfg, self.run_dir)
+            self._wandb.log(row)
+        except Exception as e:  # noqa: BLE001 - no network outside offline mode, a full disk...
+            append_log(self.run_dir, f"warning: W&B tracking stopped ({type(e).__name__}: "
+                                     f"{str(e).splitlines()[0][:200] if str(e) else ''}); the "
+                                     f"curve is unaffected and training goes on")
+            with contextlib.suppress(Exception):
+                if self._wandb:
+                    self._wandb.finish()
+            self._wandb = False
+
     def progress_line(self, row: dict[str, Any]) -> str:
         """log.txt's line for a finished iteration: where the run is, how fast, its losses."""
         cfg, n = self.cfg, len(self.rows)
@@ -290,7 +316,7 @@ class Trainer:
             "env": cfg.env, "algo": cfg.algo, "base_algo": cfg.base_algo, "soar": cfg.soar,
             "critics": cfg.sac.critics, "clip": float(cfg.sac.sigma), "seed": cfg.seed,
             "experts": cfg.experts, "critic_reward": cfg.critic_reward,
-            "precision": cfg.sac.precision, "run_id": cfg.run_id(),
+            "precision": cfg.sac.precision, "ensemble": cfg.sac.ensemble, "run_id": cfg.run_id(),
             "iteration": it + 1,
             "step": min((it + 1) * cfg.loop.iteration_steps, cfg.steps),
             "env_steps_total": self.env_steps_total,

@@ -11,7 +11,7 @@ import signal
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +36,7 @@ from soar_core.results import (
     read_status,
     write_status,
 )
-from soar_core.sac import PRECISIONS, SACConfig
+from soar_core.sac import ENSEMBLES, PRECISIONS, SACConfig
 
 MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not an ensemble
 
@@ -44,7 +44,8 @@ MAX_CRITICS = 64  # 2L critic networks and 2L targets: beyond this a typo, not a
 def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: int = 16,
             critics: int | None = None, sigma: float | None = None,
             device: str = "auto", expert_root: Path = DEFAULT_ROOT,
-            critic_reward: str = "learned", precision: str = "fp32") -> RunConfig:
+            critic_reward: str = "learned", precision: str = "fp32",
+            ensemble: str = "independent") -> RunConfig:
     """The defaults, the env's table (`soar_core.hyperparams`), the method's table, then the
     explicit grid values on top.
 
@@ -63,12 +64,17 @@ def resolve(algo: str, env: str, seed: int, steps: int | None = None, experts: i
         critic_reward = "env"
     if precision not in PRECISIONS:
         raise UsageError(f"--precision must be one of {', '.join(PRECISIONS)}, got '{precision}'")
+    if ensemble not in ENSEMBLES:
+        raise UsageError(f"--ensemble must be one of {', '.join(ENSEMBLES)}, got '{ensemble}'")
+    if ensemble != "independent" and precision != "fp32":
+        raise UsageError(f"--ensemble {ensemble} runs in fp32 only (bf16 is the hand-written path's)")
     info = env_info(env)
     table = env_hyperparams(env)
     check_preset(env, table)
     loop = LoopConfig(**{"horizon": info.horizon, **table.loop})
     method_cfg = a.method.method_defaults(env)
-    sac = SACConfig(**{**table.sac, **a.method.sac_overrides}, precision=precision)
+    sac = SACConfig(**{**table.sac, **a.method.sac_overrides}, precision=precision,
+                    ensemble=ensemble)
     if a.soar:
         sac.critics = SOAR_CRITICS if critics is None else critics
         sac.sigma = a.method.sigma_for(env) if sigma is None else sigma
@@ -303,9 +309,15 @@ def _pass_on(e: Interrupted, previous: dict[int, Any]) -> None:
         handler(e.signum, None)
 
 
+class StopRun(Exception):
+    """Raised by an `on_iteration` callback (e.g. `soar tune`'s pruner): the run stops after that
+    iteration, checkpointed and resumable (status pending, `stopped` says why), not failed."""
+
+
 def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAULT_ROOT),
             info: dict[str, Any] | None = None,
-            owner: tuple[int, float | None] | None = None) -> str:
+            owner: tuple[int, float | None] | None = None,
+            on_iteration: Callable[[dict[str, Any]], None] | None = None) -> str:
     """Run one configuration into run_dir (resuming a checkpoint there). Picklable for workers.
 
     Returns the final state; failures are recorded in status.json and log.txt, not raised, so
@@ -322,11 +334,24 @@ def execute(cfg_dict: dict[str, Any], run_dir: str, expert_root: str = str(DEFAU
         trainer = Trainer(cfg, d, Path(expert_root))
         _log_start(trainer, d, info, where, Path(expert_root))
         with deferred_stop_signals(trainer) as previous, stop_when_orphaned(trainer, owner):
-            df = trainer.run()
+            df = trainer.run(on_iteration)
     except Interrupted as e:  # checkpointed; resumable by the next `soar run` or the requeue
         _record_interrupted(d, e, trainer.stop_reason, info)
         _pass_on(e, previous)
         return "interrupted"
+    except StopRun as e:
+        if len(trainer.rows) >= trainer.cfg.iterations:  # stopped at its last row: it is done
+            import pandas as pd
+
+            trainer.finish()
+            _record_done(d, pd.DataFrame(trainer.rows), info)
+            return "done"
+        trainer.checkpoint(trainer.wall())  # the iteration's row is kept
+        log_event(d, f"stopped: {e}; checkpointed at iteration {len(trainer.rows)}, the same "
+                     f"`soar run` resumes it")
+        write_status(d, "pending", stopped=str(e), **info)
+        provenance.finish(d, "stopped")
+        return "stopped"
     except Exception as e:  # recorded for the outcome table; the sweep goes on
         _record_failed(d, e, info)
         return "failed"
