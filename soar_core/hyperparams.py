@@ -45,9 +45,14 @@ ENV_HYPERPARAMS: dict[str, EnvHyperparams] = {
     "Humanoid-v5": EnvHyperparams(steps=1_000_000, expert_steps=3_000_000),
     "HalfCheetah-v5": EnvHyperparams(steps=1_500_000, expert_steps=3_000_000),
     # Cheap environments: shorter iterations so a run shows learning within minutes on a CPU.
+    # Pendulum-v1 is no paper env, so its budget and networks are soar's: `make demo`'s study (3
+    # seeds of ml-irl and of ml-irl+soar) in about 3 minutes on 2 CPU cores (issue 29). 64-64
+    # SAC networks (a 3-d observation, a 1-d action) learn it as the paper's 256-256 do, at a
+    # third of the cost; 12k steps take ML-IRL(+SOAR) most of the way from random to the expert.
     "Pendulum-v1": EnvHyperparams(
-        steps=30_000, expert_steps=30_000,
+        steps=12_000, expert_steps=30_000,
         loop={"iteration_steps": 1000, "horizon": 200, "rollouts": 10, "eval_episodes": 10},
+        sac={"hidden": (64, 64)},
         # CSIL's 10 epochs at lr 1e-4 are ~130 steps on 3200 pairs: a prior worse than random
         method={"reward_lr": 1e-3, "reward_steps": 5, "bc_lr": 1e-3, "bc_epochs": 100}),
     "InvertedPendulum-v5": EnvHyperparams(

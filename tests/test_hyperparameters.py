@@ -44,7 +44,9 @@ PINNED = {
     ("rkl+soar", "Hopper-v5", 0, 100_000, "learned"): "e9fb44f25b55",
     ("csil+soar", "Hopper-v5", 0, 100_000, "learned"): "f87d9bf081ed",
     ("gail", "Hopper-v5", 0, 100_000, "learned"): "75feb2690ab6",
-    ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "ab75a70100ff",
+    # Pendulum-v1 is no paper env: its preset became 64-64 SAC networks for `make demo` (issue 29),
+    # so its id moved (was ab75a70100ff); every paper env's id above and below is unchanged
+    ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "84f98dc0496b",
     ("sqil+soar", "Hopper-v5", 1, 50_000, "learned"): "42bf0f423626",
 }
 
