@@ -313,25 +313,26 @@ def test_import_refuses_bad_files(tmp_path, pendulum_eps):
 # ------------------------------------------------------------------------ collect-experts
 def test_collect_experts_tiny_budget_and_overwrite(tmp_path):
     out = tmp_path / "experts"
-    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "1500", "--episodes", "2",
+    # 2200: past the 2000 random warm-up steps (a budget inside them is refused, issue 24)
+    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "2200", "--episodes", "2",
                "--out", str(out), "--backend", "debug")
     assert res.exit_code == 0, res.output
-    assert "iteration 2/2" in res.output  # progress: iterations, step, latest return
+    assert "iteration 3/3" in res.output  # progress: iterations, step, latest return
     data = load_expert(PENDULUM, out, 3, 1)
     assert data.episodes == 2 and data.steps == 400
     m = data.meta
     for k in META_FIELDS + ("expert_return_std", "expert_stochastic_return_std", "train_steps"):
         assert k in m, k
-    assert m["expert_return_source"] == "rollouts" and m["train_steps"] == 1500
+    assert m["expert_return_source"] == "rollouts" and m["train_steps"] == 2200
     assert m["random_episodes"] >= 100 and -2000 < m["random_return"] < -800
     assert m["expert_return"] == pytest.approx(data.episode_returns().mean(), rel=1e-4)
     assert (out / PENDULUM / "training" / "final.pt").is_file()
     # refuses to overwrite without --force; a different config in the training dir is refused
-    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "1500", "--out", str(out))
+    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "2200", "--out", str(out))
     assert_one_line_error(res, "already exists", "--force")
-    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "2500", "--out", str(out),
+    res = soar("collect-experts", "--envs", PENDULUM, "--steps", "3000", "--out", str(out),
                "--force")
-    assert_one_line_error(res, "another configuration", "steps 1500 there, 2500 now")
+    assert_one_line_error(res, "another configuration", "steps 2200 there, 3000 now")
     res = soar("collect-experts", "--envs", PENDULUM, "--backend", "nope", "--out", str(out))
     assert res.exit_code == 2
     res = soar("list", "--json", "--expert-dir", str(out))

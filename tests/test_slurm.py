@@ -108,7 +108,7 @@ def test_preempted_job_is_requeued_and_resumes_from_its_checkpoint(tmp_path, slu
 def test_expert_training_on_slurm_ends_in_demonstrations(tmp_path, slurm_partition):
     out = tmp_path / "experts"
     args = ["collect-experts", "--envs", "Pendulum-v1", "--backend", "slurm", "--partition",
-            slurm_partition, "--time-min", "10", "--steps", "400", "--episodes", "2",
+            slurm_partition, "--time-min", "10", "--steps", "2200", "--episodes", "2",
             "--out", str(out)]
     res = soar(*args)
     assert res.returncode == 0, res.stdout + res.stderr
