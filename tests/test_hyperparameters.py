@@ -46,7 +46,7 @@ PINNED = {
     ("gail", "Hopper-v5", 0, 100_000, "learned"): "75feb2690ab6",
     # Pendulum-v1 is no paper env: its preset became 64-64 SAC networks for `make demo` (issue 29),
     # so its id moved (was ab75a70100ff); every paper env's id above and below is unchanged
-    ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "84f98dc0496b",
+    ("opt-ail", "Pendulum-v1", 0, 30_000, "learned"): "28ae89215692",
     ("sqil+soar", "Hopper-v5", 1, 50_000, "learned"): "42bf0f423626",
 }
 
