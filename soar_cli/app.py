@@ -317,18 +317,35 @@ def run(
     study: Annotated[Path | None, typer.Option(
         help="a study file (YAML or TOML, see studies/): the whole grid in one committed file; options "
              "given on the command line win over it")] = None,
+    part: Annotated[str | None, typer.Option(
+        help="with --study: only these of its parts (comma-separated names)")] = None,
 ) -> None:
     """Run the grid algos x envs x seeds; re-running skips finished runs."""
     os.environ["SOAR_COMMAND"] = shlex.join(["soar", *sys.argv[1:]])  # for provenance.json
     opts = {k: (list(v) or None) if isinstance(v, (tuple, list)) else v  # as typer passes them
             for k, v in ctx.params.items()}
-    if study is not None:
-        from soar_cli.studies import load_study
+    del opts["study"], opts["part"]
+    if study is None:
+        if part is not None:
+            raise UsageError("--part picks parts of a --study file")
+        return _run(**opts)
+    from soar_cli.studies import load_parts
 
-        given = {n for n in opts if ctx.get_parameter_source(n).name == "COMMANDLINE"}
-        opts |= {k: v for k, v in load_study(study).items() if k not in given}
-    del opts["study"]
-    return _run(**opts)
+    given = {n for n in opts if ctx.get_parameter_source(n).name == "COMMANDLINE"}
+    problems = []
+    for name, options in load_parts(study, parse_list(part, str, "part")):
+        if name is not None:
+            err.print(f"[bold]{study}, part {name}[/bold]", highlight=False)
+        try:  # one part's unfinished runs do not keep the next part from running
+            _run(**(opts | {k: v for k, v in options.items() if k not in given}))
+        except UsageError:
+            raise
+        except SoarError as e:
+            if name is None:
+                raise
+            problems.append(f"part {name}: {e}")
+    if problems:
+        raise SoarError("; ".join(problems))
 
 
 def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, ensemble,

@@ -24,7 +24,7 @@ STRINGS = ("backend", "partition", "account", "qos", "device")
 BOOLS = ("force", "keep-best", "tensorboard", "wandb")
 SCALARS = (*INTS, *FLOATS, *STRINGS, *BOOLS)
 PATHS = {"out": "out_dir", "expert-dir": "expert_dir"}
-KEYS = (*LISTS, *SCALARS, *PATHS, "set", "sbatch", "description")
+KEYS = (*LISTS, *SCALARS, *PATHS, "set", "sbatch", "description", "parts")
 MAX_VALUES = 100_000  # scalars in a study once its YAML aliases are expanded (a grid, not a bomb)
 
 
@@ -69,7 +69,46 @@ def _count(value: Any, limit: int) -> int:
 
 def load_study(path: Path) -> dict[str, Any]:
     """The study's options as `soar run` parameters (names as in its signature), each checked
-    against its option's type: a wrong one is one line naming the key (exit 2)."""
+    against its option's type: a wrong one is one line naming the key (exit 2). A study with
+    `parts` is read by `load_parts`."""
+    data = _read(path)
+    if "parts" in data:
+        raise UsageError(f"--study {path}: it has parts ({', '.join(map(str, data['parts']))}); "
+                         f"read it with load_parts")
+    return _options(data, path)
+
+
+def load_parts(path: Path, only: list[str] | None = None) -> list[tuple[str | None, dict[str, Any]]]:
+    """A study's grids, in file order: one (None, options) without `parts`; with `parts` (a
+    mapping of name -> options), one per part, each the top-level options overlaid with the
+    part's (a `set` mapping merged key by key, the part's winning). `only` picks parts by name."""
+    data = _read(path)
+    parts = data.pop("parts", None)
+    if parts is None:
+        if only:
+            raise UsageError(f"--part: {path} has no parts")
+        return [(None, _options(data, path))]
+    if not isinstance(parts, dict) or not parts or not all(isinstance(v, dict)
+                                                          for v in parts.values()):
+        raise UsageError(f"--study {path}: 'parts' must be a mapping of name: options")
+    unknown = [n for n in only or [] if n not in parts]
+    if unknown:
+        raise UsageError(f"--part {unknown[0]}: {path} has no such part"
+                         f"{did_you_mean(unknown[0], list(map(str, parts)))} (parts: "
+                         f"{', '.join(map(str, parts))})")
+    out = []
+    for name, own in parts.items():
+        if only and name not in only:
+            continue
+        merged = {**data, **own}
+        if isinstance(data.get("set"), dict) and isinstance(own.get("set"), dict):
+            merged["set"] = {**data["set"], **own["set"]}
+        out.append((str(name), _options(merged, path)))
+    return out
+
+
+def _read(path: Path) -> dict[str, Any]:
+    """The file as a mapping (YAML with unique keys and bounded aliases, or TOML)."""
     import yaml
 
     toml = Path(path).suffix.lower() == ".toml"
@@ -87,6 +126,10 @@ def load_study(path: Path) -> dict[str, Any]:
     if _count(data, MAX_VALUES) > MAX_VALUES:
         raise UsageError(f"--study {path}: more than {MAX_VALUES:,} values once its YAML aliases "
                          f"are expanded; a study is a grid of options, not a data file")
+    return data
+
+
+def _options(data: dict[str, Any], path: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in data.items():
         if key not in KEYS:

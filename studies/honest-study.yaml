@@ -1,13 +1,44 @@
 description: >
-  soar's honest study (docs/honest-study/, issue 23), part a: does optimism help imitation when
-  the critics learn only from the learned reward? Hopper-v5, ML-IRL against ML-IRL+SOAR (L = 4,
-  the paper's sigma 50), critics on the learned reward (soar's default), 3 seeds, 300k
-  policy-phase steps, the shipped expert. Report it with
+  soar's honest study (docs/honest-study/, issue 23): does optimism help imitation when the
+  critics learn only from the learned reward? Hopper-v5, the shipped expert (16
+  demonstrations), critics on the learned reward (soar's default). Run every part with
+  `soar run --study studies/honest-study.yaml`, one part with `--part a`; report with
   `soar report docs/honest-study/runs --reference paper --out docs/honest-study/report`.
-algos: [ml-irl, ml-irl+soar]
 envs: [Hopper-v5]
 critic-reward: [learned]
-seeds: 3
-steps: 300000
 out: docs/honest-study/runs
 workers: 2
+parts:
+  a:
+    description: ML-IRL against ML-IRL+SOAR (L = 4, the paper's sigma 50), 3 seeds, 300k steps
+    algos: [ml-irl, ml-irl+soar]
+    seeds: 3
+    steps: 300000
+  b-absorbing:
+    description: >
+      The remedies, each alone on ML-IRL, 2 seeds, 150k steps (their baseline is part a's
+      ml-irl up to 150k - the same seeds and values, its buffer not full by then). This one -
+      absorbing states at terminations that are not time limits (DAC).
+    algos: [ml-irl]
+    seeds: 2
+    steps: 150000
+    set: {loop.absorbing: [true]}
+  b-centre:
+    description: Reward centring of the critics' labels.
+    algos: [ml-irl]
+    seeds: 2
+    steps: 150000
+    set: {method.reward_center: [true]}
+  b-zero-init:
+    description: The reward net's output layer initialised at zero.
+    algos: [ml-irl]
+    seeds: 2
+    steps: 150000
+    set: {method.reward_zero_init: [true]}
+  c:
+    description: >
+      CSIL against CSIL+SOAR (L = 4, its Hopper sigma), 3 seeds, 300k steps, as compute allows
+      (CSIL's reward is fixed after its BC step - a cleaner test of optimism).
+    algos: [csil, csil+soar]
+    seeds: 3
+    steps: 300000

@@ -1,0 +1,72 @@
+"""Study files with parts: one committed file plans a whole study of several grids."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from soar_cli.app import app
+from soar_cli.studies import load_parts, load_study
+from soar_core.errors import UsageError
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDY = """
+envs: [Pendulum-v1]
+steps: 2000
+set: {loop.eval_episodes: [5]}
+parts:
+  base:
+    algos: [ml-irl]
+    seeds: 2
+  remedy:
+    algos: [ml-irl]
+    seeds: 1
+    set: {method.reward_center: [true]}
+"""
+
+
+def test_parts_overlay_the_top_level_options_and_merge_set(tmp_path) -> None:
+    f = tmp_path / "s.yaml"
+    f.write_text(STUDY)
+    (a, base), (b, remedy) = load_parts(f)
+    assert (a, b) == ("base", "remedy")
+    assert base["envs"] == remedy["envs"] == "Pendulum-v1" and base["steps"] == 2000
+    assert base["seeds"] == "2" and remedy["seeds"] == "1"
+    assert base["set_"] == ["loop.eval_episodes=5"]
+    assert sorted(remedy["set_"]) == ["loop.eval_episodes=5", "method.reward_center=True"]
+    assert [n for n, _ in load_parts(f, ["remedy"])] == ["remedy"]
+    with pytest.raises(UsageError, match="no such part"):
+        load_parts(f, ["remdy"])
+    with pytest.raises(UsageError, match="has parts"):
+        load_study(f)
+
+
+def test_a_dry_run_plans_every_part_and_part_picks_one(tmp_path) -> None:
+    f = tmp_path / "s.yaml"
+    f.write_text(STUDY)
+    out = ["--out", str(tmp_path / "runs")]
+    res = CliRunner().invoke(app, ["run", "--study", str(f), "--dry-run", *out])
+    assert res.exit_code == 0, res.output
+    rows = [ln for ln in res.output.splitlines() if ln.startswith("Pendulum-v1\t")]
+    assert len(rows) == 3 and sum("method.reward_center=True" in r for r in rows) == 1
+    res = CliRunner().invoke(app, ["run", "--study", str(f), "--part", "remedy", "--dry-run",
+                                   *out])
+    rows = [ln for ln in res.output.splitlines() if ln.startswith("Pendulum-v1\t")]
+    assert res.exit_code == 0 and len(rows) == 1
+    res = CliRunner().invoke(app, ["run", "--algos", "ml-irl", "--part", "a", "--dry-run", *out])
+    assert res.exit_code == 2 and "--part picks parts of a --study file" in res.output
+
+
+def test_the_honest_study_file_plans_its_committed_folders() -> None:
+    """Every folder docs/honest-study/runs holds is one the study file plans (under the same
+    name, so `soar run --study` skips or resumes it), and part a is its six runs."""
+    study = str(ROOT / "studies/honest-study.yaml")
+    res = CliRunner().invoke(app, ["run", "--study", study, "--dry-run"])
+    assert res.exit_code == 0, res.output
+    planned = {ln.split("\t")[-1] for ln in res.output.splitlines() if ln.startswith("Hopper-v5\t")}
+    committed = {d.name for d in (ROOT / "docs/honest-study/runs").glob("Hopper-v5__*")}
+    assert committed and committed <= planned
+    res = CliRunner().invoke(app, ["run", "--study", study, "--part", "a", "--dry-run"])
+    assert len([ln for ln in res.output.splitlines() if ln.startswith("Hopper-v5\t")]) == 6
