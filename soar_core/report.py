@@ -46,6 +46,7 @@ from soar_core.reference import LABEL as REFERENCE_LABEL
 from soar_core.reference import load_reference
 from soar_core.report_data import (
     COMPLETE_FRACTION,
+    ENV_REWARD_TAG,
     NORMALIZATIONS,
     TABULAR_ENV,
     _atomic_write_csv,
@@ -305,6 +306,12 @@ def _fmt_cell(x: Any, steps: bool = False) -> str:
     return str(x).replace("|", "\\|")
 
 
+def _has_env_critics(data: _Data) -> bool:
+    """Whether any run trained its critics on the env reward (the paper-code mode)."""
+    df = data.df
+    return "critic_reward" in df.columns and bool((df["critic_reward"].astype(str) == "env").any())
+
+
 def _md_table(df: pd.DataFrame, step_cols: Sequence[str] = ()) -> str:
     if df.empty:
         return "_(no rows)_\n"
@@ -460,6 +467,13 @@ def _write_report_md(
         "partial: drawn in the learning curves, left out of final scores, sample efficiency "
         "and the across-env average.",
         "",
+        *([f"**Runs tagged `{ENV_REWARD_TAG.strip()}` are RL on the true reward.** Their "
+           "critics train on the environment's reward stored in the buffer, as the paper's "
+           "public code does, so the learned reward never reaches their policy: X against "
+           "X+soar among them asks whether optimism helps plain RL, not imitation. The paper's "
+           "released curves are such runs. Untagged deep-method runs train their critics on "
+           "the learned reward (the method as written).", ""]
+          if _has_env_critics(data) else []),
         "## Environments",
         "",
         "Reference scores, their source, the step budget (largest policy-phase step seen) "
