@@ -47,6 +47,10 @@ INERT: list[tuple[str, Rule]] = [
      if c.sac.critics == 1 else None),
     ("sac.kappa", lambda c: "with sigma = 0 the std term is clipped to 0"
      if c.sac.sigma <= 0 else None),
+    ("sac.dropout", lambda c: None if c.sac.ensemble == "dropout"
+     else f"only the dropout ensemble has dropout (this run's is {c.sac.ensemble})"),
+    ("method.reward_center", lambda c: "its critics train on the env reward, not on r"
+     if c.critic_reward == "env" else None),
 ]
 
 

@@ -168,3 +168,18 @@ def test_absorbing_is_refused_where_no_learned_reward_scores_it(algo, tmp_path) 
                                   "--set", "loop.absorbing=true", "--dry-run", "--out",
                                   str(tmp_path)])
     assert ok.exit_code == 0, ok.output
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--algos", "ml-irl", "--critic-reward", "env", "--set", "method.reward_center=true"],
+     "its critics train on the env reward"),
+    (["--algos", "ml-irl+soar", "--set", "sac.dropout=0.1"], "only the dropout ensemble"),
+])
+def test_keys_that_change_nothing_for_the_run_are_refused(args, needle, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from soar_cli.app import app
+
+    res = CliRunner().invoke(app, ["run", *args, "--envs", "Hopper-v5", "--dry-run", "--out",
+                                   str(tmp_path)])
+    assert res.exit_code == 2 and needle in res.output, res.output
