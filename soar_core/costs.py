@@ -22,12 +22,17 @@ IMITATION_FACTOR = 170 / 220
 # and 66 at L = 4, so a step costs (0.47 + 0.53 L) of an L = 1 step
 FIXED_SHARE = 0.47
 BC_CORE_HOURS = 10 / 60  # BC's public budget (10,000 epochs of 1000 pairs): about 10 min a core
+# An update's time against the independent ensemble's at L = 4 (`bench/ensemble.py`, one run
+# here: 16.0, 9.2 and 24.1 updates/s), applied to the part of a step that grows with L
+ENSEMBLE_FACTOR = {"independent": 1.0, "dropout": 16.0 / 9.2, "shared": 16.0 / 24.1}
 
 
-def steps_per_s(env: str, critics: int = 1, imitation: bool = True) -> float:
+def steps_per_s(env: str, critics: int = 1, imitation: bool = True,
+                ensemble: str = "independent") -> float:
     """Policy-phase steps a second of one run on one core of this machine."""
     base = SAC_STEPS_PER_S.get(env, DEFAULT_STEPS_PER_S) * (IMITATION_FACTOR if imitation else 1)
-    return base / (FIXED_SHARE + (1 - FIXED_SHARE) * critics)
+    grows = (1 - FIXED_SHARE) * critics * ENSEMBLE_FACTOR.get(ensemble, 1.0)
+    return base / (FIXED_SHARE + grows)
 
 
 def core_hours(cfg: Any) -> float:
@@ -37,7 +42,8 @@ def core_hours(cfg: Any) -> float:
     method = parse_algo(cfg.algo).method
     if not method.uses_sac:
         return BC_CORE_HOURS
-    return cfg.steps / steps_per_s(cfg.env, cfg.sac.critics, method.imitation) / 3600
+    return cfg.steps / steps_per_s(cfg.env, cfg.sac.critics, method.imitation,
+                                   cfg.sac.ensemble) / 3600
 
 
 def measured(env: str) -> bool:

@@ -92,3 +92,9 @@ def test_status_json_records_carry_env_algo_seed_progress_and_eta(tmp_path) -> N
     assert records[0]["progress"] == 1.0 and records[0]["eta_s"] is None
     assert records[1]["progress"] == pytest.approx(0.5) and records[1]["eta_s"] > 0
     assert records[1]["steps_per_s"] > 0
+
+
+def test_core_hours_know_the_cheaper_ensembles() -> None:
+    ind, drop, shared = (core_hours(resolve("ml-irl+soar", "Hopper-v5", 0, 100_000, ensemble=e))
+                         for e in ("independent", "dropout", "shared"))
+    assert shared < ind < drop
