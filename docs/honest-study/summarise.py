@@ -57,8 +57,10 @@ def main(root: Path) -> None:
         cells = []
         for c in cols:
             v = r.get(c)
-            if isinstance(v, float):
-                cells.append("" if math.isnan(v) else f"{v:.0f}")
+            if v is None or (isinstance(v, float) and math.isnan(v)):
+                cells.append("")
+            elif isinstance(v, float):
+                cells.append(f"{v:.0f}")
             elif c in ("steps", "reached"):
                 cells.append(f"{int(v):,}")
             else:
