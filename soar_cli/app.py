@@ -215,8 +215,9 @@ def print_cost(jobs: list) -> None:
     """The dry run's last lines: what the plan costs in core-hours on this machine."""
     per, total, guessed = plan_costs(jobs)
     out.print("estimated core-hours (one thread per run; speeds measured on this 2-core AMD EPYC "
-              "machine, scaled by L" + (f"; {', '.join(guessed)}: not measured, a guess" if guessed
-                                        else "") + "):", highlight=False, soft_wrap=True)
+              "machine, updates scaled by L, episodes at full length" +
+              (f"; {', '.join(guessed)}: not measured, a guess" if guessed else "") + "):",
+              highlight=False, soft_wrap=True)
     for (env, algo), h in sorted(per.items()):
         out.print(f"  {env} {algo}: {h:,.1f}", highlight=False, soft_wrap=True)
     out.print(f"  total: {total:,.1f} core-hours", highlight=False)

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from soar_cli.app import app
-from soar_core.costs import FIXED_SHARE, core_hours, steps_per_s
+from soar_core.costs import EPISODE_STEP_S, FIXED_SHARE, core_hours, steps_per_s
 from soar_core.runs import resolve
 
 
@@ -22,9 +22,13 @@ def dry(*args: str) -> str:
 def test_core_hours_scale_with_steps_and_l() -> None:
     base = resolve("ml-irl", "Hopper-v5", 0, 100_000)
     soar = resolve("ml-irl+soar", "Hopper-v5", 0, 100_000)
-    assert core_hours(base) == pytest.approx(100_000 / steps_per_s("Hopper-v5", 1) / 3600)
-    ratio = core_hours(soar) / core_hours(base)
-    assert ratio == pytest.approx(FIXED_SHARE + (1 - FIXED_SHARE) * 4)
+    episodes = (10 + 2 * 20) * 1000 * EPISODE_STEP_S  # rollouts + evaluations, full length
+    per_iteration = 5000 / steps_per_s("Hopper-v5", 1) + episodes
+    assert core_hours(base) == pytest.approx(20 * per_iteration / 3600)
+    update_l4 = 5000 / steps_per_s("Hopper-v5", 4)
+    assert update_l4 == pytest.approx(5000 / steps_per_s("Hopper-v5", 1)
+                                      * (FIXED_SHARE + (1 - FIXED_SHARE) * 4))
+    assert core_hours(soar) == pytest.approx(20 * (update_l4 + episodes) / 3600)
     assert core_hours(resolve("ml-irl", "Hopper-v5", 0, 200_000)) == pytest.approx(
         2 * core_hours(base))
     # the expert's speeds: slower envs cost more per step
