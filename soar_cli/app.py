@@ -16,6 +16,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from soar_core.costs import SAC_STEPS_PER_S
 from soar_core.errors import SoarError, UsageError
 from soar_core.paths import default_expert_root
 
@@ -24,10 +25,9 @@ from soar_core.paths import default_expert_root
 DEFAULT_ROOT = default_expert_root()
 PAPER_MAIN_ENVS = ("Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5")  # its main figure
 PAPER_EXPERT_ENVS = (*PAPER_MAIN_ENVS, "HalfCheetah-v5")  # every env it trained an expert for
-# SAC training steps a second of an expert training on one core of this 2-core machine (measured:
-# the updates, their env steps and evaluations), for the rough time `collect-experts` announces
-EXPERT_STEPS_PER_S = {"Hopper-v5": 220, "Walker2d-v5": 210, "HalfCheetah-v5": 190, "Ant-v5": 135,
-                      "Humanoid-v5": 120}
+# SAC training steps a second of an expert training on one core of this 2-core machine, for the
+# rough time `collect-experts` announces (one table with the dry run's costs)
+EXPERT_STEPS_PER_S = SAC_STEPS_PER_S
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="soar: run, sweep and report optimistic imitation learning (IL-SOAR).")
