@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -111,8 +110,8 @@ class Trainer:
         self.on_checkpoint: Callable[[dict[str, Any]], None] | None = None  # after each save
         self._t0 = time.perf_counter()
         self.last_checkpoint = time.monotonic()
-        self._tb: Any = None  # TensorBoard writer, made on the first row (--tensorboard)
-        self._wandb: Any = None  # the W&B run, made on the first row (--wandb); False: failed
+        # the rows' other writers (--tensorboard, --wandb), made on the first row; False: failed
+        self._writers: dict[str, Any] = {}
         if not self.resume():
             self.pretrain_diag = self.method.pretrain()
         # where this attempt started, for the steps/s and ETA of the log's iteration lines
@@ -202,12 +201,10 @@ class Trainer:
         if self.run_dir is not None:
             save_agent(self.run_dir, agent_state(self.cfg, self.sac, self.method, self.rows[-1]))
             (self.run_dir / CHECKPOINT).unlink(missing_ok=True)
-        if self._tb:
-            with contextlib.suppress(Exception):  # bookkeeping never fails a finished run
-                self._tb.close()
-        if self._wandb:
-            with contextlib.suppress(Exception):
-                self._wandb.finish()
+        for writer in self._writers.values():
+            if writer:
+                with contextlib.suppress(Exception):  # bookkeeping never fails a finished run
+                    writer.finish()
 
     def end_iteration(self, it: int, diag: dict[str, float]) -> dict[str, Any]:
         """What follows the policy phase: fresh rollouts and the cost update, the evaluation,
@@ -230,10 +227,8 @@ class Trainer:
         if self.run_dir is not None:
             write_curve(self.run_dir, self.rows)
             append_log(self.run_dir, self.progress_line(row))
-            if cfg.loop.tensorboard:
-                self.scalars(row)
-            if cfg.loop.wandb:
-                self.track(row)
+            if cfg.loop.tensorboard or cfg.loop.wandb:
+                self.bookkeeping(row)
             if cfg.loop.keep_best and row["det_return"] > max(
                     (r["det_return"] for r in self.rows[:-1]), default=-math.inf):
                 save_agent(self.run_dir, agent_state(cfg, self.sac, self.method, row), best=True)
@@ -247,53 +242,30 @@ class Trainer:
                     raise Interrupted(self.stop_signal, f"the end of iteration {it + 1}")
         return row
 
-    def scalars(self, row: dict[str, Any]) -> None:
-        """The row as TensorBoard scalars at its policy-phase step (the curve stays the source
-        of truth; rows redone after a resume are written again at the same steps)."""
-        if self._tb is False:  # failed once this attempt: bookkeeping never fails training
-            return
-        try:
-            if self._tb is None:
-                from torch.utils.tensorboard import SummaryWriter
+    def bookkeeping(self, row: dict[str, Any]) -> None:
+        """The row to each writer asked for (`soar_core.tracking`: TensorBoard, W&B), each made on
+        the first row. A writer that fails is one warning in the log and is dropped for this
+        attempt: bookkeeping never fails training, and the curve stays the source of truth."""
+        from soar_core import tracking
 
-                folder = self.run_dir / "tensorboard"
-                folder.mkdir(exist_ok=True)
-                if not os.access(folder, os.W_OK):  # its writer thread would die on it later
-                    raise PermissionError(f"{folder} is not writable")
-                self._tb = SummaryWriter(str(folder))
-            for k, v in row.items():
-                if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in (
-                        "iteration", "step", "seed", "critics", "experts", "clip"):
-                    self._tb.add_scalar(k, v, row["step"])
-            self._tb.flush()
-        except Exception as e:  # noqa: BLE001 - an OS error, a dead writer thread...
-            append_log(self.run_dir, f"warning: TensorBoard scalars not written "
-                                     f"({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
-                                     f"the curve is unaffected and training goes on")
-            with contextlib.suppress(Exception):
-                if self._tb:
-                    self._tb.close()
-            self._tb = False
-
-    def track(self, row: dict[str, Any]) -> None:
-        """The row to this run's W&B run (`soar_core.tracking`); a failure is one warning in the
-        log and no more tracking this attempt, never a failed run."""
-        if self._wandb is False:
-            return
-        try:
-            if self._wandb is None:
-                from soar_core.tracking import WandbRun
-
-                self._wandb = WandbRun(self.cfg, self.run_dir)
-            self._wandb.log(row)
-        except Exception as e:  # noqa: BLE001 - no network outside offline mode, a full disk...
-            append_log(self.run_dir, f"warning: W&B tracking stopped ({type(e).__name__}: "
-                                     f"{str(e).splitlines()[0][:200] if str(e) else ''}); the "
-                                     f"curve is unaffected and training goes on")
-            with contextlib.suppress(Exception):
-                if self._wandb:
-                    self._wandb.finish()
-            self._wandb = False
+        wanted = {"TensorBoard": (self.cfg.loop.tensorboard, tracking.TensorBoardRun),
+                  "W&B": (self.cfg.loop.wandb, tracking.WandbRun)}
+        for name, (on, make) in wanted.items():
+            writer = self._writers.get(name)
+            if not on or writer is False:
+                continue
+            try:
+                if writer is None:
+                    writer = self._writers[name] = make(self.cfg, self.run_dir)
+                writer.log(row)
+            except Exception as e:  # noqa: BLE001 - an OS error, no network, a dead thread...
+                append_log(self.run_dir, f"warning: {name} not written ({type(e).__name__}: "
+                                         f"{str(e).splitlines()[0][:200] if str(e) else ''}); "
+                                         f"the curve is unaffected and training goes on")
+                with contextlib.suppress(Exception):
+                    if writer:
+                        writer.finish()
+                self._writers[name] = False
 
     def progress_line(self, row: dict[str, Any]) -> str:
         """log.txt's line for a finished iteration: where the run is, how fast, its losses."""

@@ -1,4 +1,8 @@
-"""Weights & Biases tracking (`soar run --wandb`, CleanRL's `--track`): one W&B run per soar run.
+"""Where a run's rows go besides its curve: TensorBoard (`--tensorboard`) and Weights & Biases
+(`--wandb`, CleanRL's `--track`), one writer each with `log(row)` and `finish()`; the loop makes
+them on the first row and drops one that fails (`Trainer.bookkeeping`).
+
+W&B: one W&B run per soar run.
 
 The curve (`curve.parquet`) stays the source of truth; W&B gets the same scalars as
 `--tensorboard` at each row's policy-phase step, the resolved config and the provenance. The W&B
@@ -33,6 +37,28 @@ def scalars(row: dict[str, Any]) -> dict[str, float]:
     """A curve row's numeric values (what `--tensorboard` writes too)."""
     return {k: v for k, v in row.items()
             if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in SKIPPED}
+
+
+class TensorBoardRun:
+    """RUN/tensorboard/: the row's scalars at its policy-phase step (rows redone after a resume
+    are written again at the same steps)."""
+
+    def __init__(self, cfg: RunConfig, run_dir: Path):
+        from torch.utils.tensorboard import SummaryWriter  # soar[tensorboard]
+
+        folder = run_dir / "tensorboard"
+        folder.mkdir(exist_ok=True)
+        if not os.access(folder, os.W_OK):  # its writer thread would die on it later
+            raise PermissionError(f"{folder} is not writable")
+        self.writer = SummaryWriter(str(folder))
+
+    def log(self, row: dict[str, Any]) -> None:
+        for k, v in scalars(row).items():
+            self.writer.add_scalar(k, v, row["step"])
+        self.writer.flush()
+
+    def finish(self) -> None:
+        self.writer.close()
 
 
 class WandbRun:
