@@ -21,12 +21,11 @@ With `--precision bf16` the batched variants are timed in fp32 and in bf16 in th
 from __future__ import annotations
 
 import copy
-import time
 from collections.abc import Callable
 
 import numpy as np
 import torch
-from common import one_core, parser
+from common import per_second, timed_args
 from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_map
@@ -110,18 +109,7 @@ def make_step(agent, device: torch.device = torch.device("cpu")) -> Callable[[],
 
 def rate(agent, seconds: float, device: torch.device = torch.device("cpu")) -> float:
     """Updates per second of `agent` over a window of `seconds`, after a warm-up."""
-    step = make_step(agent, device)
-    for _ in range(30):  # warm-up
-        step()
-    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    sync()
-    count, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(10):
-            step()
-        count += 10
-        sync()
-    return count / (time.perf_counter() - t0)
+    return per_second(make_step(agent, device), seconds, device)
 
 
 MATMULS = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm}
@@ -165,22 +153,12 @@ def matmul_bound(agent, seconds: float, device: torch.device = torch.device("cpu
     rec = MatmulRecorder()
     with rec:
         step()
-    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
     def replay() -> None:
         for func, args, kwargs in rec.calls:
             func(*args, **kwargs)
 
-    for _ in range(10):
-        replay()
-    sync()
-    count, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(10):
-            replay()
-        count += 10
-        sync()
-    return rec.flops, (time.perf_counter() - t0) / count
+    return rec.flops, 1 / per_second(replay, seconds, device)
 
 
 def against_the_machine(name: str, measured: float, flops: float, matmul_s: float) -> str:
@@ -192,11 +170,7 @@ def against_the_machine(name: str, measured: float, flops: float, matmul_s: floa
 
 
 def main() -> None:
-    p = parser(__doc__)
-    p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
-    args = p.parse_args()
-    one_core()
-    dev = torch.device(args.device)
+    args, dev = timed_args(__doc__)
 
     def batched(L: int, precision: str = "fp32") -> SAC:
         torch.manual_seed(0)

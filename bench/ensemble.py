@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from common import one_core, parser
+from common import timed_args
 from critic_update import ACT, OBS, make_step, matmul_bound, rate
 
 from soar_core.sac import ENSEMBLES, SAC, SACConfig
@@ -42,11 +42,7 @@ def state_bytes(sac: SAC) -> dict[str, int]:
 
 
 def main() -> None:
-    p = parser(__doc__)
-    p.add_argument("--seconds", type=float, default=5.0, help="timing window per variant")
-    args = p.parse_args()
-    one_core()
-    dev = torch.device(args.device)
+    args, dev = timed_args(__doc__)
     mb, rates = {}, {}
     print(f"torch {torch.__version__}, {args.device}, 1 thread, L = {L}, batch 100, hidden 256-256, "
           f"{args.seconds:g}s each")
