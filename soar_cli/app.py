@@ -1083,13 +1083,9 @@ def eval_expert_root(run_dir: Path, given: Path | None) -> Path:
     folder given, else the one the run trained on (provenance.json), else the default."""
     if given is not None:
         return given
-    from soar_core.results import read_json_object
+    from soar_core.provenance import recorded_expert_root
 
-    record = (read_json_object(run_dir / "provenance.json") or {}).get("expert_data")
-    where = record.get("path") if isinstance(record, dict) else None
-    if isinstance(where, str) and Path(where).is_file():
-        return Path(where).parents[1]  # ROOT/<env>/demos.npz
-    return DEFAULT_ROOT
+    return recorded_expert_root(run_dir) or DEFAULT_ROOT
 
 
 # --------------------------------------------------------------------------------- logs

@@ -123,3 +123,15 @@ def finish(run_dir: Path, state: str) -> None:
         atomic_write_text(run_dir / PROVENANCE, json.dumps(record, indent=2, default=str))
     except OSError:  # bookkeeping never fails a run whose outcome is already recorded
         pass
+
+
+def recorded_expert_root(run_dir: Path) -> Path | None:
+    """The expert-data folder a run trained on, as its provenance.json recorded it (None when it
+    recorded none, or the file is gone): `soar eval` and `api.evaluate` read demonstrations there."""
+    from soar_core.results import read_json_object
+
+    record = (read_json_object(Path(run_dir) / PROVENANCE) or {}).get("expert_data")
+    where = record.get("path") if isinstance(record, dict) else None
+    if isinstance(where, str) and Path(where).is_file():
+        return Path(where).parents[1]  # ROOT/<env>/demos.npz
+    return None
