@@ -53,8 +53,10 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/critic_update.py
 
+# ruff, and the import contracts of pyproject.toml's [tool.importlinter] (import-linter)
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
 clean:
 	rm -rf $(VENV) results report
