@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -32,10 +31,10 @@ from soar_core.config import RunConfig
 from soar_core.envs import action_bounds, env_info, make_env
 from soar_core.errors import SoarError, UsageError
 from soar_core.experts import DEFAULT_ROOT, load_expert
+from soar_core.files import atomic_path, atomic_torch_save
 from soar_core.lazy import networks, torch
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
-from soar_core.results import atomic_torch_save
 from soar_core.rollout import Episodes, run_episodes
 
 AGENT, BEST = "agent.pt", "agent_best.pt"
@@ -216,12 +215,11 @@ def record_video(agent: Agent, path: Path, deterministic: bool = True, seed: int
     env.close()
     fps = int(env.metadata.get("render_fps", 30))
     height, width = frames[0].shape[:2]
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{int(time.time())}.tmp.mp4")
-    writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, quality=7,
-                                         macro_block_size=8, ffmpeg_log_level="error")
-    writer.send(None)
-    for f in frames:
-        writer.send(np.ascontiguousarray(f))
-    writer.close()
-    tmp.replace(path)
+    with atomic_path(path, suffix=".mp4") as tmp:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, quality=7,
+                                             macro_block_size=8, ffmpeg_log_level="error")
+        writer.send(None)
+        for f in frames:
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
     return len(frames)

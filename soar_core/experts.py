@@ -45,8 +45,6 @@ import functools
 import hashlib
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +53,7 @@ import numpy as np
 
 from soar_core.envs import ENVIRONMENTS
 from soar_core.errors import SoarError
+from soar_core.files import atomic_write_bytes, atomic_write_text
 from soar_core.paths import default_expert_root
 from soar_core.rollout import Episodes
 
@@ -114,22 +113,6 @@ def dataset_dir(env_id: str, root: Path = DEFAULT_ROOT) -> Path:
     return Path(root) / env_id
 
 
-def atomic_write_bytes(path: Path, write) -> None:
-    """Write through a temp file in the same folder and rename: readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())  # the bytes are on disk before the name points at them
-        os.chmod(tmp, 0o644)  # mkstemp makes files private; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _json_default(x: Any) -> Any:
     if isinstance(x, np.generic):
         return x.item()
@@ -177,7 +160,7 @@ def save_expert(data: ExpertData, env_id: str, root: Path = DEFAULT_ROOT) -> Pat
     meta = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in meta.items()}  # JSON has no NaN
     text = json.dumps(meta, indent=2, default=_json_default)
-    atomic_write_bytes(d / "meta.json", lambda f: f.write(text.encode()))
+    atomic_write_text(d / "meta.json", text)
     return d
 
 

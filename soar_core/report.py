@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from soar_core import stats
+from soar_core.files import atomic_write_csv, atomic_write_text
 from soar_core.reference import LABEL as REFERENCE_LABEL
 from soar_core.reference import load_reference
 from soar_core.report_data import (
@@ -49,8 +50,6 @@ from soar_core.report_data import (
     ENV_REWARD_TAG,
     NORMALIZATIONS,
     TABULAR_ENV,
-    _atomic_write_csv,
-    _atomic_write_text,
     _clean,
     _curve_matrix,
     _Data,
@@ -584,7 +583,7 @@ def _write_report_md(
     md += [f"- {n}" for n in items] if items else ["Nothing missing: all runs complete."]
     md.append("")
     path = out / "report.md"
-    _atomic_write_text(path, "\n".join(md))
+    atomic_write_text(path, "\n".join(md))
     return path
 
 
@@ -602,7 +601,7 @@ def _write_empty(out: Path, inputs: Sequence[Path], warnings: list[str], mode: s
     ]
     lines += [f"- {w}" for w in warnings] or ["- no input files"]
     path = out / "report.md"
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines) + "\n")
     return path
 
 
@@ -678,7 +677,7 @@ def build_report(
             ("steps_to_threshold", SE_COLUMNS), ("probability_of_improvement", POI_COLUMNS),
         ):  # fmt: skip
             path = tables_dir / f"{name}.csv"
-            _atomic_write_csv(pd.DataFrame(columns=cols), path)
+            atomic_write_csv(path, pd.DataFrame(columns=cols))
             summary.tables[name] = path
         summary.report_md = _write_empty(out, inputs, warnings, mode)
         return summary
@@ -699,7 +698,7 @@ def build_report(
         if name == "ablation" and table.empty:
             continue
         path = tables_dir / f"{name}.csv"
-        _atomic_write_csv(table, path)
+        atomic_write_csv(path, table)
         summary.tables[name] = path
 
     refcurves = reference_curves(data, ref) if ref is not None else None
@@ -707,7 +706,7 @@ def build_report(
     if refcurves is not None:
         vs = vs_reference_table(data, refcurves)
         path = tables_dir / "vs_reference.csv"
-        _atomic_write_csv(vs, path)
+        atomic_write_csv(path, vs)
         summary.tables["vs_reference"] = path
         tables["vs_reference"] = vs
         vs_lines = sentences(vs) or ["No run here has a matching reference configuration."]
@@ -733,7 +732,7 @@ def build_report(
             f"curves are the matching reference runs (mean +- std over their seeds), shifted onto "
             f"soar's step axis; `tables/vs_reference.csv` compares them every 50k steps.\n\n"
             + "\n".join(f"- {line}" for line in vs_lines) + "\n")
-        _atomic_write_text(summary.report_md, text)
+        atomic_write_text(summary.report_md, text)
     summary.figures = [p for ps in figures.values() for p in ps]
     summary.final_scores = final
     summary.sample_efficiency = se

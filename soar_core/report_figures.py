@@ -24,8 +24,6 @@ from __future__ import annotations
 import colorsys
 import dataclasses
 import math
-import os
-import tempfile
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
@@ -40,8 +38,8 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from soar_core.files import atomic_path
 from soar_core.report_data import (
-    _FILE_MODE,
     CONFIG_AXES,
     TABULAR_ENV,
     _curve_matrix,
@@ -90,15 +88,8 @@ def _save_figure(fig: Figure, stem: Path) -> list[Path]:
     paths = []
     for ext in ("png", "pdf"):
         path = stem.with_suffix(f".{ext}")
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".{ext}")
-        os.close(fd)
-        try:
+        with atomic_path(path, suffix=f".{ext}") as tmp:
             fig.savefig(tmp, format=ext, dpi=200, bbox_inches="tight")
-            os.chmod(tmp, _FILE_MODE)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         paths.append(path)
     return paths
 

@@ -7,7 +7,6 @@ file and a reader (the progress display, `soar status`, `soar report`) never see
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import time
 from pathlib import Path
@@ -30,26 +29,18 @@ from soar_core.done import (  # noqa: F401 - re-exported: results is where run f
     run_curve_problem,
     run_folders,
 )
-from soar_core.experts import atomic_write_bytes
-from soar_core.lazy import torch
+from soar_core.files import (  # noqa: F401 - re-exported: the run files' writers
+    atomic_torch_save,
+    atomic_write_bytes,
+    atomic_write_parquet,
+    atomic_write_text,
+)
 
 LOG = "log.txt"
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, lambda f: f.write(text.encode()))
-
-
-def atomic_torch_save(obj: Any, path: Path) -> None:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    atomic_write_bytes(path, lambda f: f.write(buf.getbuffer()))
-
-
 def write_curve(run_dir: Path, rows: list[dict[str, Any]]) -> None:
-    buf = io.BytesIO()
-    pd.DataFrame(rows).to_parquet(buf, index=False)
-    atomic_write_bytes(run_dir / CURVE, lambda f: f.write(buf.getbuffer()))
+    atomic_write_parquet(run_dir / CURVE, pd.DataFrame(rows))
 
 
 def write_status(run_dir: Path, state: str, **extra: Any) -> None:

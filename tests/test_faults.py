@@ -378,7 +378,7 @@ def test_8_out_is_a_file_or_too_long_or_the_disk_is_full(tmp_path, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr("soar_core.experts.atomic_write_bytes", full)
-    monkeypatch.setattr("soar_core.results.atomic_write_bytes", full)
+    monkeypatch.setattr("soar_core.files.atomic_write_bytes", full)  # every other writer's
     res = runner.invoke(app, ["run", "--algos", "ml-irl", "--envs", PENDULUM, "--steps", "400",
                               "--out", str(tmp_path / "o"), "--backend", "debug"])
     assert res.exit_code == 1 and "No space left on device" in res.output

@@ -376,9 +376,9 @@ def test_print_summary(full) -> None:
 
 
 def test_report_imports_no_learner() -> None:
-    code = (
-        "import sys, soar_core.report, soar_core.stats; "
-        "bad = [m for m in ('torch', 'gymnasium', 'mujoco') if m in sys.modules]; "
+    code = (  # is_loaded: torch's lazy module (soar_core.lazy) is there, never run
+        "import sys, soar_core.report, soar_core.stats; from soar_core.lazy import is_loaded; "
+        "bad = [m for m in ('torch', 'gymnasium', 'mujoco') if is_loaded(m)]; "
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[1])
