@@ -194,9 +194,16 @@ def worker(spec: TuneSpec) -> int:
     study = spec.study()
     stop = optuna.study.MaxTrialsCallback(
         spec.trials, states=(optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED))
+    failed = 0
     while counted(study) < spec.trials:
+        before = counted(study)
         study.optimize(lambda t: run_trial(spec, t), n_trials=1, callbacks=[stop],
                        catch=(SoarError,))
+        failed = failed + 1 if counted(study) == before else 0
+        if failed >= 3:  # a search that only fails would otherwise never end
+            last = study.trials[-1]
+            raise SoarError(f"3 trials in a row failed; the last: {last.user_attrs.get('run_dir')}"
+                            f"/log.txt")
     return counted(study)
 
 

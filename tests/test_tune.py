@@ -89,3 +89,12 @@ def test_bad_tune_input_is_one_line(args, needle, tmp_path) -> None:
         base += ["--search", "method.reward_lr=loguniform:1e-4:1e-1"]
     res = CliRunner().invoke(app, base + args)
     assert res.exit_code == 2 and needle in res.output, res.output
+
+
+def test_a_search_whose_trials_all_fail_stops_with_one_line(tmp_path, monkeypatch) -> None:
+    def broken(spec, trial):
+        raise t.SoarError("trial failed: see its log")
+
+    monkeypatch.setattr(t, "run_trial", broken)
+    res = CliRunner().invoke(app, tune_args(tmp_path / "tune"))
+    assert res.exit_code == 1 and "3 trials in a row failed" in res.output, res.output

@@ -47,8 +47,11 @@ def main(root: Path) -> None:
                 row["final"] = float(curve["det_return"].iloc[-max(1, math.ceil(0.1 * n)):].mean())
         rows.append(row)
     df = pd.DataFrame(rows)
-    done = int((df["state"] == "done").sum())
-    print(f"**{done} of {len(df)} runs done.**\n")
+    counts = df["state"].value_counts()
+    started = df[df["reached"] > 0]
+    print(f"**{int(counts.get('done', 0))} of {len(df)} run folders done** ("
+          + ", ".join(f"{n} {s}" for s, n in counts.items()) + f"); {len(started)} started. "
+          "`soar run --study studies/honest-study.yaml --dry-run` lists every planned run.\n")
     cols = ["config", "steps", "seed", "state", "reached",
             *[f"{s // 1000}k" for s in CHECKPOINTS if f"{s // 1000}k" in df], "best", "final"]
     print("| " + " | ".join(cols) + " |")
