@@ -138,14 +138,9 @@ def preset(spec: TuneSpec) -> Any:
 
 
 def trial_config(spec: TuneSpec, values: dict[str, Any]) -> Any:
-    from soar_core.overrides import apply
+    from soar_core.overrides import apply, as_set_value
 
-    return apply(preset(spec), {**spec.fixed, **{k: _raw(v) for k, v in values.items()}})
-
-
-def _raw(value: Any) -> str:
-    """A suggested value as `--set` writes it (repr keeps a float exact)."""
-    return repr(value) if isinstance(value, float) else str(value)
+    return apply(preset(spec), {**spec.fixed, **{k: as_set_value(v) for k, v in values.items()}})
 
 
 def run_trial(spec: TuneSpec, trial: Any) -> float:
@@ -230,10 +225,11 @@ def best_study_file(spec: TuneSpec, study: Any) -> Path:
     """`OUT/best.yaml`: the best trial as a study file (`soar run --study` runs it)."""
     import yaml
 
+    from soar_core.overrides import as_set_value
     from soar_core.results import atomic_write_text
 
     best = study.best_trial
-    sets = {**spec.fixed, **{k: _raw(v) for k, v in best.params.items()}}
+    sets = {**spec.fixed, **{k: as_set_value(v) for k, v in best.params.items()}}
     data = {"description": (f"The best of {counted(study)} `soar tune` trials "
                             f"({spec.objective} {best.value:.4g}, trial {best.number}) of "
                             f"{spec.algo} on {spec.env}; study {spec.study_name}."),

@@ -28,11 +28,11 @@ def configure(algo: str, env: str, seed: int = 0, steps: int | None = None,
               **overrides: Any) -> Any:
     """The resolved `RunConfig` `run` trains: overrides are `--set` keys, written `sac__kappa=0.5`
     (or `**{"sac.kappa": 0.5}`), checked as `--set` checks them; tuples may be given as tuples."""
-    from soar_core.overrides import apply, check_inert, check_keys
+    from soar_core.overrides import apply, as_set_value, check_inert, check_keys
     from soar_core.runs import resolve
 
     root = Path(expert_dir) if expert_dir is not None else DEFAULT_ROOT
-    raw = {k.replace("__", "."): _raw(v) for k, v in overrides.items()}
+    raw = {k.replace("__", "."): as_set_value(v) for k, v in overrides.items()}
     check_keys([(k, [v]) for k, v in raw.items()], [algo])
     preset = resolve(algo, env, seed, steps, expert_root=root, critic_reward=critic_reward)
     cfg = apply(preset, raw)
@@ -89,10 +89,3 @@ def evaluate(run_dir: str | Path, episodes: int = 10, stochastic: bool = False,
     if "learned_returns" in out:
         table["learned_return"] = out["learned_returns"]
     return pd.DataFrame(table)
-
-
-def _raw(value: Any) -> str:
-    """A Python value as `--set` writes it: tuples as 64-64, floats exactly."""
-    if isinstance(value, (tuple, list)):
-        return "-".join(str(int(v)) for v in value)
-    return repr(value) if isinstance(value, float) else str(value)

@@ -120,6 +120,14 @@ def check_keys(sets: list[tuple[str, list[str]]], algos: list[str]) -> None:
                                  f" it has no learned reward to score the absorbing state")
 
 
+def as_set_value(value: Any) -> str:
+    """A Python value as `--set` writes it (what `convert` reads back): tuples as 64-64, floats
+    exactly (repr), anything else as str. `soar tune` and `soar_core.api` pass values this way."""
+    if isinstance(value, (tuple, list)):
+        return "-".join(str(int(v)) for v in value)
+    return repr(value) if isinstance(value, float) else str(value)
+
+
 def convert(key: str, f: dataclasses.Field, raw: str) -> Any:
     """`raw` as the field's type, with range checks that catch typos."""
     kind = str(f.type)
