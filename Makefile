@@ -25,7 +25,7 @@ PIP_CONFIG_FLAGS = $(BIN)/pip config list 2>/dev/null \
 # (5-10 s of CPU each): compile, once, what soar's commands import.
 WARM = PYTHONDONTWRITEBYTECODE= $(BIN)/python -c "import torch, torch._dynamo, \
 	gymnasium.envs.classic_control, pandas, pyarrow.parquet, matplotlib.pyplot, submitit, \
-	soar_cli.app, soar_core.loop, soar_core.packed, soar_core.report, soar_core.report_figures"
+	soar_cli.app, soar_core.train.loop, soar_core.train.packed, soar_core.report.build, soar_core.report.figures"
 
 # CPU-only machines get the CPU wheel of torch first (a plain `torch` pulls a multi-GB CUDA
 # build); machines with an NVIDIA driver let the installer choose a CUDA build within the

@@ -30,9 +30,10 @@ from torch import nn
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_map
 
-from soar_core.buffer import Batch, ReplayBuffer
-from soar_core.networks import RewardNet, TanhGaussianActor, mlp
-from soar_core.sac import SAC, SACConfig, optimistic_value
+from soar_core.config import SACConfig
+from soar_core.learn.buffer import Batch, ReplayBuffer
+from soar_core.learn.networks import RewardNet, TanhGaussianActor, mlp
+from soar_core.learn.sac import SAC, optimistic_value
 
 OBS, ACT, B = 11, 3, 100
 

@@ -19,7 +19,8 @@ import torch
 from common import timed_args
 from critic_update import ACT, OBS, make_step, matmul_bound, rate
 
-from soar_core.sac import ENSEMBLES, SAC, SACConfig
+from soar_core.config import SACConfig
+from soar_core.learn.sac import ENSEMBLES, SAC
 
 L = 4
 

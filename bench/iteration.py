@@ -17,8 +17,8 @@ import time
 
 from common import one_core, parser
 
-from soar_core.loop import Trainer
-from soar_core.runs import resolve
+from soar_core.runs.resolve import resolve
+from soar_core.train.loop import Trainer
 
 
 def one_iteration(algo: str, steps: int, precision: str, device: str) -> dict[str, float]:

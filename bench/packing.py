@@ -31,9 +31,9 @@ def worker(algo: str, seeds: list[int], steps: int, threads: int, precision: str
     """In this process: policy-phase steps/s of `seeds` (packed when more than one)."""
     import torch
 
-    from soar_core.loop import Trainer
-    from soar_core.packed import PackedTrainer
-    from soar_core.runs import resolve
+    from soar_core.runs.resolve import resolve
+    from soar_core.train.loop import Trainer
+    from soar_core.train.packed import PackedTrainer
 
     torch.set_num_threads(threads)
     cfgs = []

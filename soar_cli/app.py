@@ -16,9 +16,9 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from soar_core.costs import SAC_STEPS_PER_S
+from soar_core.data.paths import default_expert_root
 from soar_core.errors import SoarError, UsageError
-from soar_core.paths import default_expert_root
+from soar_core.runs.costs import SAC_STEPS_PER_S
 
 # Only what --help needs is imported here (torch, gymnasium and numpy take a second to import):
 # each command imports the rest of soar_core when it runs.
@@ -201,7 +201,7 @@ def print_rows(title: str, columns: list[str], rows: list[list[str]]) -> None:
 
 def plan_costs(jobs: list) -> tuple[dict[tuple[str, str], float], float, list[str]]:
     """Core-hours per (env, algo), in total, and the envs whose speed is a guess."""
-    from soar_core.costs import core_hours, measured
+    from soar_core.runs.costs import core_hours, measured
 
     per: dict[tuple[str, str], float] = {}
     for j in jobs:
@@ -225,7 +225,7 @@ def print_cost(jobs: list) -> None:
 
 def plan_json(jobs: list, out_dir: Path) -> dict[str, Any]:
     """`soar run --dry-run --json`: every run of the plan and its estimated cost."""
-    from soar_core.costs import core_hours
+    from soar_core.runs.costs import core_hours
 
     per, total, guessed = plan_costs(jobs)
     return {"out": str(out_dir), "runs": [
@@ -369,9 +369,9 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                             n_actions, epsilon, gamma, iterations, trajectory)
     from soar_cli.backends import Task
     from soar_cli.sweep import BACKENDS, expand_grid, run_sweep
-    from soar_core.envs import env_info
+    from soar_core.data.envs import env_info
     from soar_core.methods import parse_algo
-    from soar_core.overrides import parse_set
+    from soar_core.runs.overrides import parse_set
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -520,7 +520,7 @@ def check_device(device: str) -> None:
 
 def missing_experts(jobs: list, expert_dir: Path) -> list[str]:
     """One line per env whose demonstrations are missing or unusable for the jobs planned."""
-    from soar_core.runs import check_expert
+    from soar_core.runs.resolve import check_expert
 
     lines, seen = [], set()
     for j in jobs:
@@ -621,9 +621,9 @@ def collect_experts(
     With --import, demonstrations made elsewhere are checked and converted instead.
     """
     from soar_cli.sweep import BACKENDS
-    from soar_core.collect import RichProgress, collect_expert
-    from soar_core.envs import env_info
-    from soar_core.experts import dataset_dir, load_expert, meta_warnings, read_carry
+    from soar_core.data.envs import env_info
+    from soar_core.data.experts import dataset_dir, load_expert, meta_warnings, read_carry
+    from soar_core.demos.collect import RichProgress, collect_expert
 
     if backend not in BACKENDS:
         raise UsageError(f"--backend must be one of {', '.join(BACKENDS)}, got '{backend}'")
@@ -652,13 +652,13 @@ def collect_experts(
         for w in meta_warnings(m):
             err.print(f"[yellow]warning:[/yellow] {w}", highlight=False, soft_wrap=True)
         if export_minari is not None:
-            from soar_core.importers import export_minari as to_minari
+            from soar_core.demos.importers import export_minari as to_minari
 
             out.print(f"{e}: Minari dataset -> {to_minari(data, e, export_minari, force)}",
                       highlight=False)
 
     if from_run is not None:
-        from soar_core.collect import collect_from_run
+        from soar_core.demos.collect import collect_from_run
 
         if envs or import_paths or steps is not None or from_checkpoint:
             raise UsageError("--from-run takes the env from the run: no --envs, --import, "
@@ -675,7 +675,7 @@ def collect_experts(
     if envs is None and import_paths:
         raise UsageError("--import needs --env")
     if envs is None:  # the paper's experts that are not there yet
-        from soar_core.collect import expert_config, expert_steps
+        from soar_core.demos.collect import expert_config, expert_steps
 
         todo = [e for e in PAPER_EXPERT_ENVS
                 if force or not (dataset_dir(e, out_dir) / "demos.npz").exists()]
@@ -708,7 +708,7 @@ def collect_experts(
         env_info(e)
 
     if import_paths:
-        from soar_core.importers import import_expert
+        from soar_core.demos.importers import import_expert
 
         if len(env_list) != 1:
             raise UsageError("--import takes exactly one --env")
@@ -764,8 +764,8 @@ def check_expert_plan(envs: list[str], steps: int | None, seed: int, out_dir: Pa
     (no SAC update would run, so the "expert" would be a random policy) is refused; with
     `dry_run` the plan is printed; a plan of more than an hour into the checkout's own
     expert_data/ without a terminal needs `--yes`. Returns its rough hours."""
-    from soar_core.collect import expert_config
-    from soar_core.provenance import ROOT
+    from soar_core.demos.collect import expert_config
+    from soar_core.runs.provenance import ROOT
 
     plan, hours = [], 0.0
     for e in envs:
@@ -797,8 +797,8 @@ def collect_on_slurm(envs: list[str], steps: int | None, episodes: int, seed: in
     """Expert trainings as SLURM runs (one job per env, in OUT/_training/, resumable and
     requeued like any run), then demonstrations from each finished run's kept agent."""
     from soar_cli.sweep import Job, run_sweep
-    from soar_core.collect import collect_from_run, expert_config
-    from soar_core.runs import is_done
+    from soar_core.demos.collect import collect_from_run, expert_config
+    from soar_core.runs.execute import is_done
 
     jobs = []
     for e in envs:
@@ -816,8 +816,8 @@ def collect_on_slurm(envs: list[str], steps: int | None, episodes: int, seed: in
 
 # --------------------------------------------------------------------------------- list
 def expert_entries(root: Path) -> list[dict]:
-    from soar_core.envs import listed_envs
-    from soar_core.experts import read_meta
+    from soar_core.data.envs import listed_envs
+    from soar_core.data.experts import read_meta
 
     rows = []
     for env in listed_envs(root):
@@ -850,11 +850,11 @@ def list_(
     expert_dir: Annotated[Path, typer.Option(help="expert data folder")] = DEFAULT_ROOT,
 ) -> None:
     """Algorithms, environments, presets and the expert data present."""
-    from soar_core.envs import TABULAR_ENVS, env_info, listed_envs
-    from soar_core.experts import read_carry
+    from soar_core.data.envs import TABULAR_ENVS, env_info, listed_envs
+    from soar_core.data.experts import read_carry
     from soar_core.hyperparams import env_hyperparams
     from soar_core.methods import METHODS, algorithm_names
-    from soar_core.reference import reference_info
+    from soar_core.report.reference import reference_info
 
     methods = [{"name": n, "description": m.description, "state_only": m.state_only,
                 "soar": m.soar_applies, "per_env": m.per_env,
@@ -964,7 +964,7 @@ def report(
     at_most(n_boot, "n-boot")
     if smooth is not None and smooth < 0:
         raise UsageError(f"--smooth must be 0 (raw) or a number of evaluations, got {smooth}")
-    from soar_core.report import build_report, print_summary
+    from soar_core.report.build import build_report, print_summary
 
     paths = inputs or ([] if reference else [Path("results")])
     missing = [str(p) for p in paths if not p.exists()]
@@ -995,7 +995,7 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
     from soar_cli.backends import slurm_jobs_alive
     from soar_cli.sweep import print_outcome, status_records
-    from soar_core.results import run_folders
+    from soar_core.data.results import run_folders
 
     if not results.is_dir():
         raise SoarError(f"no results folder at {results}")
@@ -1047,8 +1047,7 @@ def eval_(
         raise UsageError(f"--video writes an mp4: name it FILE.mp4, got {video}")
     if video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl" if not os.environ.get("DISPLAY") else "glfw")
-    from soar_core import agents
-
+    from soar_core.train import agents
     if video is not None:
         agents.check_video_path(video)
     for d in run_dirs:
@@ -1083,7 +1082,7 @@ def eval_expert_root(run_dir: Path, given: Path | None) -> Path:
     folder given, else the one the run trained on (provenance.json), else the default."""
     if given is not None:
         return given
-    from soar_core.provenance import recorded_expert_root
+    from soar_core.runs.provenance import recorded_expert_root
 
     return recorded_expert_root(run_dir) or DEFAULT_ROOT
 
@@ -1099,7 +1098,7 @@ def logs(run_dir: Annotated[Path, typer.Argument(help="a run's folder")],
     """A run's log.txt (attempts, one line per iteration with steps/s and ETA, outcome)."""
     import time
 
-    from soar_core.results import LOG
+    from soar_core.data.results import LOG
 
     log = run_dir / LOG
     if not log.exists():
@@ -1139,7 +1138,7 @@ def show(
     """A run's whole resolved configuration (the keys `--set` takes), its state and provenance;
     or, with --algo and --env, the preset a new run would start from and where each value is
     declared."""
-    from soar_core.results import CONFIG, read_json_object, read_status, run_curve_problem
+    from soar_core.data.results import CONFIG, read_json_object, read_status, run_curve_problem
 
     if run_dir is None:
         if not (algo and env):
@@ -1201,9 +1200,9 @@ def show(
 
 def _show_preset(algo: str, env: str) -> None:
     """The resolved preset of `algo` on `env`, each value with the table it comes from."""
-    from soar_core.envs import env_info
-    from soar_core.overrides import flatten, sources
-    from soar_core.runs import resolve
+    from soar_core.data.envs import env_info
+    from soar_core.runs.overrides import flatten, sources
+    from soar_core.runs.resolve import resolve
 
     env_info(env)  # an unknown env: its one-line error, with the known ones
     cfg = resolve(algo, env, 0, expert_root=Path("/nonexistent"))  # no data read: a preset
@@ -1221,7 +1220,7 @@ def _show_preset(algo: str, env: str) -> None:
 
 def _version(value: bool) -> None:
     if value:
-        from soar_core.provenance import git_state, version
+        from soar_core.runs.provenance import git_state, version
 
         git = git_state()
         where = f" (git {git['commit'][:12]}{', dirty' if git['dirty'] else ''})" if git else ""
@@ -1270,7 +1269,7 @@ def tune(
     except ImportError:
         raise UsageError("soar tune needs Optuna: pip install 'soar[tune]'") from None
     from soar_cli import tune as t
-    from soar_core.overrides import check_keys, parse_set
+    from soar_core.runs.overrides import check_keys, parse_set
 
     folder_option(out_dir, "out")
     positive_options(("trials", trials), ("steps", steps), ("workers", workers),

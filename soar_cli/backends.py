@@ -7,7 +7,7 @@ machine where no cluster answers.
   (`soar_cli.backends.RunJob`) so a SLURM job can unpickle it, and it is a submitit
   `Checkpointable`: on preemption or time-out submitit calls `RunJob.checkpoint()`, which returns a
   `DelayedSubmission` of itself with the same arguments; the job is requeued and the run resumes
-  from `checkpoint.pt` (written atomically at iteration boundaries by `soar_core.loop.Trainer`).
+  from `checkpoint.pt` (written atomically at iteration boundaries by `soar_core.train.loop.Trainer`).
   Iterations after the last checkpoint are redone, never duplicated: the curve is rewritten from
   the checkpoint's rows.
 - `debug`: in this process, one run after the other (for tests and pdb).
@@ -28,7 +28,7 @@ its SLURM job still queued or running) is never started twice nor deleted by `--
 
 Local and SLURM runs train in a forked child of the job process (`RunJob(supervise=True)`), so
 that a child killed by a signal is recorded with that signal; stop signals reach the child,
-which checkpoints at a safe point (`soar_core.runs.deferred_stop_signals`) before the job's own
+which checkpoints at a safe point (`soar_core.runs.execute.deferred_stop_signals`) before the job's own
 handler (submitit's requeue) runs. Local runs also stop, after a checkpoint, when the
 `soar run` that started them is gone.
 """
@@ -54,9 +54,9 @@ from typing import Any
 import submitit
 
 from soar_core.config import RunConfig
+from soar_core.data.results import atomic_write_text, read_json_object, read_status, write_status
 from soar_core.errors import SoarError, UsageError
-from soar_core.results import atomic_write_text, read_json_object, read_status, write_status
-from soar_core.runs import (
+from soar_core.runs.execute import (
     STOP_SIGNALS,
     execute_packed,
     is_done,

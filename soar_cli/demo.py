@@ -48,7 +48,7 @@ def final_returns() -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from soar_core.experts import read_meta
+    from soar_core.data.experts import read_meta
 
     df = pd.concat(pd.read_parquet(p) for p in sorted((OUT / "mujoco").glob("*/curve.parquet")))
     last = df.sort_values("step").groupby(["algo", "seed"]).tail(1)

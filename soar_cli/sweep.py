@@ -37,12 +37,8 @@ from soar_cli.backends import (
     slurm_jobs_alive,
 )
 from soar_core.config import RunConfig
-from soar_core.errors import SoarError, UsageError
-from soar_core.experts import expert_warnings
-from soar_core.loop import CHECKPOINT
-from soar_core.methods import parse_algo
-from soar_core.overrides import apply, check_inert, check_keys, differences
-from soar_core.results import (
+from soar_core.data.experts import expert_warnings
+from soar_core.data.results import (
     CONFIG,
     LOG,
     atomic_write_text,
@@ -52,7 +48,12 @@ from soar_core.results import (
     run_curve_problem,
     write_status,
 )
-from soar_core.runs import check_expert, is_done, resolve
+from soar_core.errors import SoarError, UsageError
+from soar_core.methods import parse_algo
+from soar_core.runs.execute import is_done
+from soar_core.runs.overrides import apply, check_inert, check_keys, differences
+from soar_core.runs.resolve import check_expert, resolve
+from soar_core.train.loop import CHECKPOINT
 
 BACKENDS = ("local", "slurm", "debug")
 SUBMITIT_DIR = "_submitit"  # beside the run folders: submitit's pickles and job logs

@@ -51,7 +51,7 @@ class Search:
 
 def parse_search(items: list[str]) -> list[Search]:
     """`["method.reward_lr=loguniform:1e-5:1e-2", ...]`: syntax and bounds (keys are checked
-    against the method by `soar_core.overrides`, as `--set` keys are)."""
+    against the method by `soar_core.runs.overrides`, as `--set` keys are)."""
     out: list[Search] = []
     for item in items:
         key, sep, spec = item.partition("=")
@@ -132,13 +132,13 @@ class TuneSpec:
 
 
 def preset(spec: TuneSpec) -> Any:
-    from soar_core.runs import resolve
+    from soar_core.runs.resolve import resolve
 
     return resolve(spec.algo, spec.env, spec.seed, spec.steps, expert_root=spec.expert_root)
 
 
 def trial_config(spec: TuneSpec, values: dict[str, Any]) -> Any:
-    from soar_core.overrides import apply, as_set_value
+    from soar_core.runs.overrides import apply, as_set_value
 
     return apply(preset(spec), {**spec.fixed, **{k: as_set_value(v) for k, v in values.items()}})
 
@@ -148,7 +148,7 @@ def run_trial(spec: TuneSpec, trial: Any) -> float:
     import optuna
     import pandas as pd
 
-    from soar_core.runs import StopRun, execute, is_done
+    from soar_core.runs.execute import StopRun, execute, is_done
 
     cfg = trial_config(spec, {s.key: s.suggest(trial) for s in spec.searches})
     run_dir = spec.out / "trials" / cfg.dirname()
@@ -207,7 +207,7 @@ def recover(spec: TuneSpec) -> int:
     enqueued again (the same run ids, so their folders resume). Returns how many."""
     from optuna.trial import TrialState
 
-    from soar_core.runs import process_alive
+    from soar_core.runs.execute import process_alive
 
     study = spec.study()
     n = 0
@@ -225,8 +225,8 @@ def best_study_file(spec: TuneSpec, study: Any) -> Path:
     """`OUT/best.yaml`: the best trial as a study file (`soar run --study` runs it)."""
     import yaml
 
-    from soar_core.overrides import as_set_value
-    from soar_core.results import atomic_write_text
+    from soar_core.data.results import atomic_write_text
+    from soar_core.runs.overrides import as_set_value
 
     best = study.best_trial
     sets = {**spec.fixed, **{k: as_set_value(v) for k, v in best.params.items()}}

@@ -19,8 +19,8 @@ from typing import Any
 
 import pandas as pd
 
+from soar_core.data.experts import DEFAULT_ROOT
 from soar_core.errors import SoarError
-from soar_core.experts import DEFAULT_ROOT
 
 
 def configure(algo: str, env: str, seed: int = 0, steps: int | None = None,
@@ -28,8 +28,8 @@ def configure(algo: str, env: str, seed: int = 0, steps: int | None = None,
               **overrides: Any) -> Any:
     """The resolved `RunConfig` `run` trains: overrides are `--set` keys, written `sac__kappa=0.5`
     (or `**{"sac.kappa": 0.5}`), checked as `--set` checks them; tuples may be given as tuples."""
-    from soar_core.overrides import apply, as_set_value, check_inert, check_keys
-    from soar_core.runs import resolve
+    from soar_core.runs.overrides import apply, as_set_value, check_inert, check_keys
+    from soar_core.runs.resolve import resolve
 
     root = Path(expert_dir) if expert_dir is not None else DEFAULT_ROOT
     raw = {k.replace("__", "."): as_set_value(v) for k, v in overrides.items()}
@@ -44,7 +44,7 @@ def run(algo: str, env: str, seed: int = 0, steps: int | None = None, out: str |
         critic_reward: str = "learned", expert_dir: str | Path | None = None,
         **overrides: Any) -> Path:
     """Train (or resume, or skip when done) one run into `out`; returns its run folder."""
-    from soar_core.runs import execute, is_done
+    from soar_core.runs.execute import execute, is_done
 
     root = Path(expert_dir) if expert_dir is not None else DEFAULT_ROOT
     cfg = configure(algo, env, seed, steps, critic_reward, root, **overrides)
@@ -60,7 +60,7 @@ def run(algo: str, env: str, seed: int = 0, steps: int | None = None, out: str |
 def load_curves(path: str | Path) -> pd.DataFrame:
     """Every learning curve under `path` (a run folder, or a folder of run folders, as `soar
     report` reads them), one row per evaluation, with the run's folder and state."""
-    from soar_core.results import read_curve, read_status, run_folders
+    from soar_core.data.results import read_curve, read_status, run_folders
 
     path = Path(path)
     dirs = [path] if (path / "curve.parquet").exists() else run_folders(path)[0]
@@ -78,9 +78,9 @@ def evaluate(run_dir: str | Path, episodes: int = 10, stochastic: bool = False,
              seed: int = 0) -> pd.DataFrame:
     """The run's kept agent (agent.pt) for `episodes` episodes on the true reward: one row per
     episode with its return, length and, where the method learns one, its learned return."""
-    from soar_core.agents import evaluate as run_agent
-    from soar_core.agents import load_agent, rebuild
-    from soar_core.provenance import recorded_expert_root
+    from soar_core.runs.provenance import recorded_expert_root
+    from soar_core.train.agents import evaluate as run_agent
+    from soar_core.train.agents import load_agent, rebuild
 
     run_dir = Path(run_dir)
     agent = rebuild(load_agent(run_dir), recorded_expert_root(run_dir) or DEFAULT_ROOT)

@@ -13,8 +13,6 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-from soar_core.sac import SACConfig
-
 # Bump when the meaning of a results column or of a config field changes. 2: the learners match
 # the paper's code (CSIL's unsquashed prior, SAC's entropy in [-1, 1], the reward-net layout,
 # OPT-AIL's per-critic penalty, SQIL's mixed actor batch, BC's budget) and `critic_reward`.
@@ -34,8 +32,31 @@ ID_NEUTRAL: dict[str, Any] = {"expert_data": "", "loop.absorbing": False,
 RENAMED: dict[str, str] = {"sac.sigma": "sac.clip", "method.reward_bound": "method.reward_clip",
                            "method.disc_logit_bound": "method.disc_clip"}
 # Fields whose per-env paper value was implicit (None: "the paper's") until it became data in the
-# method's table: at that value the id still hashes None.
-WAS_IMPLICIT = ("method.disc_blocks",)
+# method's table, with the values None stood for then (RKL's table at schema 2: 5 residual blocks
+# on Ant-v5, 2 elsewhere). A record, not a source: the method's table may change later, what a
+# saved None meant may not. At that value the id still hashes None.
+WAS_IMPLICIT: dict[str, dict[str, Any]] = {"method.disc_blocks": {"Ant-v5": 5, "*": 2}}
+
+
+@dataclass
+class SACConfig:
+    """The paper's SAC hyperparameters (algorithms.md section 2)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    alpha: float = 0.2  # fixed entropy temperature
+    gamma: float = 0.99
+    polyak: float = 0.995  # target <- polyak * target + (1 - polyak) * online
+    batch_size: int = 100
+    buffer_size: int = 1_000_000
+    critics: int = 1  # L, number of critic pairs
+    sigma: float = 0.0  # the clip of the ensemble std in the actor's objective
+    kappa: float = 1.0  # weight of the clipped std
+    q_penalty: float = 0.0  # lambda of OPT-AIL's -lambda * mean(Q) critic term (0 elsewhere)
+    precision: str = "fp32"  # "bf16": hidden-layer matmuls in bfloat16 (weights, losses fp32)
+    ensemble: str = "independent"  # the L pairs: "independent" | "dropout" | "shared" (below)
+    dropout: float = 0.01  # the dropout rate of ensemble "dropout" (DroQ's)
 
 
 @dataclass
@@ -48,12 +69,12 @@ class LoopConfig:
     rollouts: int = 10  # fresh stochastic trajectories per iteration for the cost update
     eval_episodes: int = 20  # deterministic and stochastic episodes each, on the true reward
     horizon: int = 1000  # T
-    absorbing: bool = False  # absorbing states at terminations (soar_core/absorbing.py); off: paper
+    absorbing: bool = False  # absorbing states at terminations (soar_core/learn/absorbing.py); off: paper
     checkpoint_every: int = 5  # iterations between checkpoints (at most)
     checkpoint_minutes: float = 10.0  # minutes between checkpoints (at most)
     keep_best: bool = False  # also keep the agent of the best deterministic evaluation
     tensorboard: bool = False  # also write each row as TensorBoard scalars (run_dir/tensorboard)
-    wandb: bool = False  # also log each row to a Weights & Biases run (soar_core/tracking.py)
+    wandb: bool = False  # also log each row to a Weights & Biases run (soar_core/train/tracking.py)
 
 
 @dataclass
@@ -99,7 +120,7 @@ class RunConfig:
         for dotted in WAS_IMPLICIT:
             leaf = dotted.split(".")[1]
             if leaf in cfg.method and cfg.method[leaf] is None:
-                cfg.method[leaf] = _paper_value(cfg, leaf)
+                cfg.method[leaf] = _implicit_value(dotted, cfg.env)
         return cfg
 
     def run_id(self) -> str:
@@ -120,7 +141,7 @@ class RunConfig:
                 d[section][old.split(".")[1]] = d[section].pop(new_leaf)
         for dotted in WAS_IMPLICIT:
             leaf = dotted.split(".")[1]
-            if leaf in d["method"] and d["method"][leaf] == _paper_value(self, leaf):
+            if leaf in d["method"] and d["method"][leaf] == _implicit_value(dotted, self.env):
                 d["method"][leaf] = None
         d["schema"] = SCHEMA_VERSION
         blob = json.dumps(d, sort_keys=True, default=str).encode()
@@ -130,8 +151,7 @@ class RunConfig:
         return f"{self.env}__{self.algo}__s{self.seed}__{self.run_id()}"
 
 
-def _paper_value(cfg: RunConfig, leaf: str) -> Any:
-    """The value of method field `leaf` that the method's tables give on cfg's env."""
-    from soar_core.methods import METHODS  # the registry imports the learners: only when needed
-
-    return METHODS[cfg.base_algo].method_defaults(cfg.env).get(leaf)
+def _implicit_value(dotted: str, env: str) -> Any:
+    """The value that None stood for in field `dotted` on `env` (`WAS_IMPLICIT`)."""
+    values = WAS_IMPLICIT[dotted]
+    return values.get(env, values["*"])

@@ -72,7 +72,7 @@ def env_hyperparams(env_id: str) -> EnvHyperparams:
     from here too); `DEFAULT` for any other registered Gymnasium id with Box spaces."""
     if env_id in ENV_HYPERPARAMS:
         return ENV_HYPERPARAMS[env_id]
-    from soar_core.envs import env_info  # the registry lookup: only for envs outside the table
+    from soar_core.data.envs import env_info  # the registry lookup: only for envs outside the table
 
     env_info(env_id)  # an unknown or unusable id is a one-line error naming the nearest ones
     return DEFAULT

@@ -52,4 +52,4 @@ def no_grad(fn: Callable) -> Callable:
 
 
 torch = lazy_import("torch")
-networks = lazy_import("soar_core.networks")
+networks = lazy_import("soar_core.learn.networks")

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from soar_cli.sweep import Job
-from soar_core.runs import resolve
+from soar_core.runs.resolve import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERTS = ROOT / "expert_data"

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from soar_core.config import RunConfig
-from soar_core.runs import resolve
+from soar_core.runs.resolve import resolve
 
 
 def tiny(algo: str = "ml-irl", seed: int = 0, steps: int = 400, env: str = "Pendulum-v1",

@@ -14,13 +14,22 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_cli.sweep import run_sweep
-from soar_core.agents import AGENT, BEST, agent_state, evaluate, load_agent, rebuild, record_video, save_agent
-from soar_core.experts import load_expert
-from soar_core.loop import CHECKPOINT
+from soar_core.data.experts import load_expert
+from soar_core.data.results import read_curve
+from soar_core.learn.sac import SAC
 from soar_core.methods import parse_algo
-from soar_core.results import read_curve
-from soar_core.runs import resolve
-from soar_core.sac import SAC
+from soar_core.runs.resolve import resolve
+from soar_core.train.agents import (
+    AGENT,
+    BEST,
+    agent_state,
+    evaluate,
+    load_agent,
+    rebuild,
+    record_video,
+    save_agent,
+)
+from soar_core.train.loop import CHECKPOINT
 
 runner = CliRunner()
 
@@ -63,7 +72,7 @@ def test_eval_gives_true_and_learned_returns_of_the_kept_agent(finished) -> None
 
 
 def test_the_kept_agent_is_the_trained_one(tmp_path) -> None:
-    from soar_core.loop import Trainer
+    from soar_core.train.loop import Trainer
 
     job = tiny_job(tmp_path, "ml-irl", iterations=2)
     job.run_dir.mkdir(parents=True)

@@ -10,9 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from soar_cli.app import app
-from soar_core.envs import ENVIRONMENTS, env_info
+from soar_core.data.envs import ENVIRONMENTS, env_info
 from soar_core.hyperparams import DEFAULT, env_hyperparams
-from soar_core.runs import resolve
+from soar_core.runs.resolve import resolve
 
 
 def test_a_registered_env_outside_the_table_takes_its_shapes_and_horizon_from_gymnasium() -> None:

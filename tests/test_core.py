@@ -9,16 +9,17 @@ import pandas as pd
 import pytest
 import torch
 
-from soar_core.buffer import ReplayBuffer
-from soar_core.experts import ExpertData, load_expert
-from soar_core.loop import CHECKPOINT, Trainer, train
+from soar_core.config import SACConfig
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import ExpertData, load_expert
+from soar_core.learn.buffer import ReplayBuffer
+from soar_core.learn.networks import EnsembleMLP
+from soar_core.learn.rewards import RewardConfig, ml_irl_loss
+from soar_core.learn.sac import SAC, optimistic_value
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context
 from soar_core.methods.ml_irl import MLIRL, MLIRLSA
-from soar_core.networks import EnsembleMLP
-from soar_core.rewards import RewardConfig, ml_irl_loss
-from soar_core.rollout import Episodes
-from soar_core.sac import SAC, SACConfig, optimistic_value
+from soar_core.train.loop import CHECKPOINT, Trainer, train
 from tests.helpers import tiny
 
 OBS, ACT = 5, 2
@@ -260,7 +261,7 @@ def test_resume_continues_exactly(tmp_path):
 
 
 def test_expert_data_round_trip(tmp_path):
-    from soar_core.experts import save_expert
+    from soar_core.data.experts import save_expert
 
     data = fake_expert()
     data.meta = {"expert_return": 1.0, "random_return": 0.0, "source": "test"}
@@ -276,7 +277,7 @@ def test_expert_data_round_trip(tmp_path):
 def test_run_id_follows_the_expert_data(tmp_path):
     import shutil
 
-    from soar_core.runs import resolve
+    from soar_core.runs.resolve import resolve
 
     shutil.copytree("expert_data/Pendulum-v1", tmp_path / "Pendulum-v1")
     here = resolve("ml-irl", "Pendulum-v1", 0, 1000)
@@ -284,7 +285,7 @@ def test_run_id_follows_the_expert_data(tmp_path):
     assert here.expert_data and here.run_id() == copy.run_id()  # same bytes, same run
     data = load_expert("Pendulum-v1", tmp_path)
     data.meta["note"] = "re-collected"
-    from soar_core.experts import save_expert
+    from soar_core.data.experts import save_expert
 
     save_expert(data.first(data.episodes - 1), "Pendulum-v1", tmp_path)
     assert resolve("ml-irl", "Pendulum-v1", 0, 1000, expert_root=tmp_path).run_id() != here.run_id()

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from soar_cli import demo
 from soar_cli.app import app
-from soar_core.envs import ENVIRONMENTS
+from soar_core.data.envs import ENVIRONMENTS
 from soar_core.hyperparams import env_hyperparams
 
 

@@ -11,12 +11,12 @@ import pytest
 import torch
 from conftest import EXPERTS
 
-from soar_core.agents import load_agent, rebuild
-from soar_core.buffer import Batch
-from soar_core.config import RunConfig
+from soar_core.config import RunConfig, SACConfig
 from soar_core.errors import UsageError
-from soar_core.loop import Trainer, train
-from soar_core.sac import SAC, SACConfig, optimistic_value
+from soar_core.learn.buffer import Batch
+from soar_core.learn.sac import SAC, optimistic_value
+from soar_core.train.agents import load_agent, rebuild
+from soar_core.train.loop import Trainer, train
 from tests.helpers import tiny
 
 torch.set_num_threads(1)
@@ -206,9 +206,9 @@ def test_trains_end_to_end_resumes_and_rebuilds(kind: str, tmp_path) -> None:
 # --------------------------------------------------------------- the grid axis and the run id
 def test_ensemble_is_a_grid_axis_and_independent_is_id_neutral(tmp_path, monkeypatch) -> None:
     from soar_cli.sweep import expand_grid
-    from soar_core.overrides import parse_set
-    from soar_core.packed import NotPackable, PackedTrainer
-    from soar_core.runs import resolve
+    from soar_core.runs.overrides import parse_set
+    from soar_core.runs.resolve import resolve
+    from soar_core.train.packed import NotPackable, PackedTrainer
 
     jobs = expand_grid(["ml-irl+soar"], ["Pendulum-v1"], [0], 400, [16], None, None, tmp_path,
                        ensembles=["independent", "dropout", "shared"])

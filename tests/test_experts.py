@@ -13,11 +13,10 @@ import torch
 from conftest import ROOT
 from typer.testing import CliRunner
 
-import soar_core.collect as collect
+import soar_core.demos.collect as collect
 from soar_cli.app import app
-from soar_core.envs import make_env
-from soar_core.errors import SoarError
-from soar_core.experts import (
+from soar_core.data.envs import make_env
+from soar_core.data.experts import (
     ExpertData,
     expert_warnings,
     load_expert,
@@ -25,8 +24,9 @@ from soar_core.experts import (
     read_meta,
     save_expert,
 )
-from soar_core.importers import import_expert
-from soar_core.rollout import run_episodes
+from soar_core.demos.importers import import_expert
+from soar_core.errors import SoarError
+from soar_core.learn.rollout import run_episodes
 
 runner = CliRunner()
 PENDULUM, HOPPER = "Pendulum-v1", "Hopper-v5"
@@ -232,7 +232,7 @@ def test_paper_format_on_hopper_recomputes_rewards_by_replay(tmp_path, fast_rand
 # ------------------------------------------------------------------------------ Minari
 def test_minari_round_trip(tmp_path, pendulum_eps, fast_random):
     pytest.importorskip("minari")
-    from soar_core.importers import export_minari
+    from soar_core.demos.importers import export_minari
 
     ret = float(pendulum_eps.returns.mean())
     data = as_data(pendulum_eps, env=PENDULUM, expert_return=ret, expert_return_source="rollouts",
@@ -377,7 +377,7 @@ def test_a_carry_continues_a_training_without_its_buffer(tmp_path, fast_random):
     the same rows, the buffer refilled by the policy, the restart named in the metadata."""
     import shutil
 
-    from soar_core.loop import Trainer
+    from soar_core.train.loop import Trainer
 
     loop = {"checkpoint_every": 1, "iteration_steps": 300, "start_steps": 200, "update_after": 200}
 
@@ -484,7 +484,7 @@ def test_collect_until_is_refused_where_it_cannot_apply(tmp_path) -> None:
 def test_new_datasets_are_compact_and_load_back_the_same(tmp_path) -> None:
     """Rollouts chain (s_{t+1} is the next step's s_t), so soar stores each episode's last
     next observation instead of all of them; the loader rebuilds them exactly."""
-    from soar_core.experts import ExpertData, load_expert, save_expert
+    from soar_core.data.experts import ExpertData, load_expert, save_expert
 
     ep = rollout(PENDULUM, 3, 40, seed=5)
     data = ExpertData(ep.observations, ep.actions, ep.next_observations, ep.rewards,

@@ -29,13 +29,14 @@ from soar_cli import backends
 from soar_cli.app import app
 from soar_cli.backends import RunJob, effective_state, is_live
 from soar_cli.sweep import run_sweep
-from soar_core import experts as experts_module
+from soar_core.data import experts as experts_module
+from soar_core.data.experts import load_expert, save_expert
+from soar_core.data.results import read_curve, read_status, write_status
 from soar_core.errors import SoarError
-from soar_core.experts import load_expert, save_expert
-from soar_core.loop import CHECKPOINT, Trainer
-from soar_core.results import read_curve, read_status, write_status
-from soar_core.runs import execute, is_done, resolve
-from soar_core.sac import SAC
+from soar_core.learn.sac import SAC
+from soar_core.runs.execute import execute, is_done
+from soar_core.runs.resolve import resolve
+from soar_core.train.loop import CHECKPOINT, Trainer
 
 runner = CliRunner()
 PENDULUM = "Pendulum-v1"
@@ -136,8 +137,7 @@ def test_4_a_second_stop_signal_after_the_checkpoint_does_not_kill_the_run(tmp_p
                                                                           monkeypatch):
     """SLURM preempts with SIGTERM and then USR2: the second one may land after the run has
     checkpointed and left training, while it records its outcome; it must change nothing."""
-    from soar_core import provenance
-
+    from soar_core.runs import provenance
     job = tiny_job(tmp_path / "out", iterations=3, checkpoint_every=100)
     _signal_on_step(monkeypatch, signal.SIGTERM, 150)
     finish = provenance.finish
@@ -377,7 +377,7 @@ def test_8_out_is_a_file_or_too_long_or_the_disk_is_full(tmp_path, monkeypatch):
     def full(path, write):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr("soar_core.experts.atomic_write_bytes", full)
+    monkeypatch.setattr("soar_core.data.experts.atomic_write_bytes", full)
     monkeypatch.setattr("soar_core.files.atomic_write_bytes", full)  # every other writer's
     res = runner.invoke(app, ["run", "--algos", "ml-irl", "--envs", PENDULUM, "--steps", "400",
                               "--out", str(tmp_path / "o"), "--backend", "debug"])

@@ -21,17 +21,18 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_cli.sweep import expand_grid
-from soar_core import collect
-from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.config import SACConfig
+from soar_core.demos import collect
 from soar_core.errors import UsageError
-from soar_core.loop import Trainer
+from soar_core.learn.buffer import Batch, ReplayBuffer
+from soar_core.learn.networks import GaussianPolicy, RewardNet, TanhGaussianActor
+from soar_core.learn.sac import SAC
 from soar_core.methods import METHODS
 from soar_core.methods import rkl as rkl_module
-from soar_core.networks import GaussianPolicy, RewardNet, TanhGaussianActor
-from soar_core.report_data import ENV_REWARD_TAG, _method_labels
-from soar_core.runs import resolve
-from soar_core.sac import SAC, SACConfig
+from soar_core.report.data import ENV_REWARD_TAG, _method_labels
+from soar_core.runs.resolve import resolve
 from soar_core.tabular import TabularConfig, run_tabular
+from soar_core.train.loop import Trainer
 from tests.helpers import tiny
 from tests.test_methods import ACT, OBS, T, episodes, make, nan_buffer
 

@@ -1,4 +1,4 @@
-"""soar_core.report_figures read through the figures' matplotlib objects (issue 25): colours,
+"""soar_core.report.figures read through the figures' matplotlib objects (issue 25): colours,
 bands, smoothing, normalisation and layout. Lines carry a ``gid`` ("mean|<method>",
 "band|<method>", "seed|<method>|<seed>", "raw|<method>", "paper|<label>") that these tests
 find them by."""
@@ -14,9 +14,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from soar_core import report_figures as rf
-from soar_core.report import build_report
-from soar_core.report_data import _clean, _curve_matrix, _prepare
+from soar_core.report import figures as rf
+from soar_core.report.build import build_report
+from soar_core.report.data import _clean, _curve_matrix, _prepare
 
 STEPS = np.arange(5_000, 100_001, 5_000)
 ENVS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Humanoid-v5", "Walker2d-v5", "Swimmer-v5")

@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_cli.sweep import expand_grid, run_sweep
-from soar_core import paths
-from soar_core.envs import ENVIRONMENTS
+from soar_core.data import paths
+from soar_core.data.envs import ENVIRONMENTS
 from soar_core.errors import UsageError
-from soar_core.overrides import apply, parse_set
-from soar_core.report import load_results
-from soar_core.runs import resolve
+from soar_core.report.build import load_results
+from soar_core.runs.overrides import apply, parse_set
+from soar_core.runs.resolve import resolve
 
 runner = CliRunner()
 
@@ -205,7 +205,7 @@ def test_list_and_dry_run_answer_without_loading_torch(args, tmp_path) -> None:
             f"sys.argv = ['soar', *{args!r}, *(['--out', {str(tmp_path)!r}] if 'run' in "
             f"{args!r} else [])]\n"
             "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-            "print('LOADED', is_loaded('torch'), is_loaded('soar_core.networks'))")
+            "print('LOADED', is_loaded('torch'), is_loaded('soar_core.learn.networks'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "LOADED False False" in out.stdout, out.stdout[-500:]
@@ -373,7 +373,7 @@ def test_renamed_fields_keep_run_ids_and_old_configs_load() -> None:
 
 def test_show_a_preset_names_where_each_value_is_declared(monkeypatch) -> None:
     from soar_cli import app as cli
-    from soar_core.overrides import sources
+    from soar_core.runs.overrides import sources
 
     where = sources(resolve("rkl+soar", "Ant-v5", 0, 1000, expert_root=EXPERTS))
     assert where["sac.sigma"] == where["method.disc_blocks"] == "rkl.per_env[Ant-v5]"

@@ -15,15 +15,17 @@ import torch
 from typer.testing import CliRunner
 
 from soar_cli.app import app
-from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.config import SACConfig
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import ExpertData
 from soar_core.errors import UsageError
-from soar_core.experts import ExpertData
+from soar_core.learn.buffer import Batch, ReplayBuffer
+from soar_core.learn.sac import SAC
 from soar_core.methods import METHODS, parse_algo
 from soar_core.methods.base import Context
 from soar_core.methods.rkl import rkl_loss, trajectory_sums
-from soar_core.rollout import Episodes
-from soar_core.runs import execute, resolve
-from soar_core.sac import SAC, SACConfig
+from soar_core.runs.execute import execute
+from soar_core.runs.resolve import resolve
 
 torch.set_num_threads(1)
 OBS, ACT, T = 3, 1, 20

@@ -21,12 +21,13 @@ from typer.testing import CliRunner
 from soar_cli.app import app
 from soar_cli.backends import Task
 from soar_cli.sweep import packs_of, run_sweep
-from soar_core.buffer import Batch
-from soar_core.loop import CHECKPOINT, Diverged, Trainer, train
-from soar_core.packed import PackedSAC, PackedTrainer
-from soar_core.results import read_curve, read_status
-from soar_core.runs import execute, execute_packed
-from soar_core.sac import SAC, SACConfig
+from soar_core.config import SACConfig
+from soar_core.data.results import read_curve, read_status
+from soar_core.learn.buffer import Batch
+from soar_core.learn.sac import SAC
+from soar_core.runs.execute import execute, execute_packed
+from soar_core.train.loop import CHECKPOINT, Diverged, Trainer, train
+from soar_core.train.packed import PackedSAC, PackedTrainer
 
 OBS, ACT, B = 5, 2, 16
 DIAG = ["critic_loss", "actor_loss", "q_mean", "q_std"]

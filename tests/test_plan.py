@@ -9,8 +9,8 @@ import pytest
 from typer.testing import CliRunner
 
 from soar_cli.app import app
-from soar_core.costs import EPISODE_STEP_S, FIXED_SHARE, core_hours, steps_per_s
-from soar_core.runs import resolve
+from soar_core.runs.costs import EPISODE_STEP_S, FIXED_SHARE, core_hours, steps_per_s
+from soar_core.runs.resolve import resolve
 
 
 def dry(*args: str) -> str:
@@ -83,7 +83,7 @@ def test_status_json_records_carry_env_algo_seed_progress_and_eta(tmp_path) -> N
     done, half = tiny_job(tmp_path, seed=0), tiny_job(tmp_path, seed=1, iterations=4)
     run_sweep([done], "debug", 1, False)
     # the second run: two of its four iterations, as a stopped run leaves them
-    from soar_core.runs import StopRun, execute
+    from soar_core.runs.execute import StopRun, execute
 
     def stop_after_two(row):
         if row["iteration"] == 2:

@@ -12,9 +12,9 @@ import pytest
 from typer.testing import CliRunner
 
 from soar_cli.app import app
-from soar_core import reference
-from soar_core.report import build_report
-from soar_core.report_reference import _verdict
+from soar_core.report import reference
+from soar_core.report.build import build_report
+from soar_core.report.vs_reference import _verdict
 
 runner = CliRunner()
 
@@ -131,8 +131,7 @@ def test_bad_reference_is_a_one_line_error(tmp_path):
 
 # ---------------------------------------------------------------------- report safety (item 5)
 def test_performance_profile_by_hand():
-    from soar_core import stats
-
+    from soar_core.report import stats
     frac, lo, hi = stats.performance_profile([np.array([0.5, 1.5]), np.array([1.0])],
                                              np.array([0.0, 1.0, 2.0]), n_boot=200)
     assert frac.tolist() == [1.0, 0.25, 0.0]  # task means: (1, 1/2, 0) and (1, 0, 0)

@@ -10,13 +10,13 @@ import pytest
 import torch
 from helpers import tiny
 
-from soar_core import absorbing
-from soar_core.agents import evaluate, load_agent, rebuild
-from soar_core.buffer import ReplayBuffer
 from soar_core.config import RunConfig
-from soar_core.loop import Trainer, train
-from soar_core.overrides import apply
-from soar_core.rewards import ml_irl_loss
+from soar_core.learn import absorbing
+from soar_core.learn.buffer import ReplayBuffer
+from soar_core.learn.rewards import ml_irl_loss
+from soar_core.runs.overrides import apply
+from soar_core.train.agents import evaluate, load_agent, rebuild
+from soar_core.train.loop import Trainer, train
 
 
 def hopper(**loop) -> RunConfig:

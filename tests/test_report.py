@@ -1,4 +1,4 @@
-"""soar_core.report on synthetic result folders with known answers."""
+"""soar_core.report.build on synthetic result folders with known answers."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from soar_core import report
-from soar_core.report import build_report, load_results, load_scores, print_summary
+from soar_core.report import build as report
+from soar_core.report.build import build_report, load_results, load_scores, print_summary
 
 S = 100_000
 STEPS = np.arange(0, S + 1, 5_000)
@@ -377,7 +377,7 @@ def test_print_summary(full) -> None:
 
 def test_report_imports_no_learner() -> None:
     code = (  # is_loaded: torch's lazy module (soar_core.lazy) is there, never run
-        "import sys, soar_core.report, soar_core.stats; from soar_core.lazy import is_loaded; "
+        "import sys, soar_core.report.build, soar_core.report.stats; from soar_core.lazy import is_loaded; "
         "bad = [m for m in ('torch', 'gymnasium', 'mujoco') if is_loaded(m)]; "
         "assert not bad, bad"
     )

@@ -17,8 +17,8 @@ from rich.console import Console
 
 from soar_cli.backends import SlurmOptions
 from soar_cli.sweep import SUBMITIT_DIR, run_sweep
-from soar_core.loop import CHECKPOINT
-from soar_core.results import read_curve, read_status
+from soar_core.data.results import read_curve, read_status
+from soar_core.train.loop import CHECKPOINT
 
 
 def soar(*args: str) -> subprocess.CompletedProcess:

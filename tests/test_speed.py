@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import torch
 
-from soar_core.buffer import Batch
-from soar_core.networks import flatten_parameters
-from soar_core.sac import SAC, SACConfig
+from soar_core.config import SACConfig
+from soar_core.learn.buffer import Batch
+from soar_core.learn.networks import flatten_parameters
+from soar_core.learn.sac import SAC
 
 torch.set_num_threads(1)
 OBS, ACT, B = 5, 2, 32
@@ -137,8 +138,8 @@ def test_hand_written_update_equals_autograd_on_cuda() -> None:
 def test_precision_is_a_grid_axis_in_the_run_id_and_the_rows(tmp_path) -> None:
     from soar_cli.sweep import expand_grid
     from soar_core.errors import UsageError
-    from soar_core.loop import Trainer
-    from soar_core.runs import resolve
+    from soar_core.runs.resolve import resolve
+    from soar_core.train.loop import Trainer
     from tests.helpers import tiny
 
     jobs = expand_grid(["ml-irl+soar"], ["Pendulum-v1"], [0], 400, [16], None, None, tmp_path,

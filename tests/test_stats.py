@@ -1,4 +1,4 @@
-"""soar_core.stats against hand values and rliable's published definitions."""
+"""soar_core.report.stats against hand values and rliable's published definitions."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from soar_core import stats
+from soar_core.report import stats
 
 # ----------------------------------------------------------------------------- IQM
 

@@ -21,10 +21,10 @@ from soar_cli import backends
 from soar_cli.app import app
 from soar_cli.backends import effective_state, parse_sbatch, run_lock
 from soar_cli.sweep import expand_grid, run_sweep
+from soar_core.data.results import read_curve, read_status, write_status
 from soar_core.errors import UsageError
-from soar_core.loop import CHECKPOINT
-from soar_core.results import read_curve, read_status, write_status
-from soar_core.runs import resolve
+from soar_core.runs.resolve import resolve
+from soar_core.train.loop import CHECKPOINT
 
 runner = CliRunner()
 PEND = ("--algos", "ml-irl", "--envs", "Pendulum-v1")
@@ -218,13 +218,13 @@ def test_cli_debug_backend_skip_status_and_failure_exit_code(tmp_path, monkeypat
     res = runner.invoke(app, ["status", str(tmp_path)])
     assert res.exit_code == 0 and "done 1 / running 0 / failed 0 / pending 0" in res.output
 
-    import soar_core.runs
+    import soar_core.runs.execute
 
     class Broken:  # seed 1's run breaks inside execute(); seed 0 is already done
         def __init__(self, *a, **k):
             raise RuntimeError("deliberate failure for the test")
 
-    monkeypatch.setattr(soar_core.runs, "Trainer", Broken)
+    monkeypatch.setattr(soar_core.runs.execute, "Trainer", Broken)
     res = runner.invoke(app, [*args[:5], "--seeds", "0,1", *args[7:]])
     assert res.exit_code == 1, res.output
     assert "1 of 2 run(s) failed" in res.output and "Traceback" not in res.output

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_core.config import RunConfig
-from soar_core.tracking import configuration_id, read_offline_run
+from soar_core.train.tracking import configuration_id, read_offline_run
 
 TINY = ["loop.iteration_steps=200", "loop.start_steps=100", "loop.update_after=100",
         "loop.rollouts=2", "loop.eval_episodes=2", "loop.horizon=50", "sac.hidden=32-32",

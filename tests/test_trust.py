@@ -21,9 +21,9 @@ from typer.testing import CliRunner
 from soar_cli.app import app
 from soar_cli.backends import effective_state
 from soar_cli.sweep import run_sweep
-from soar_core.report import build_report
-from soar_core.results import read_curve, read_status
-from soar_core.runs import execute, is_done
+from soar_core.data.results import read_curve, read_status
+from soar_core.report.build import build_report
+from soar_core.runs.execute import execute, is_done
 
 runner = CliRunner()
 PENDULUM = "Pendulum-v1"
@@ -211,8 +211,7 @@ def test_7_eval_negative_seed_is_one_line(tmp_path):
 
 def test_7_eval_video_of_an_env_that_does_not_render_is_refused_before_any_episode(
         tmp_path, monkeypatch):
-    from soar_core import agents
-
+    from soar_core.train import agents
     job = finished_run(tmp_path / "out", iterations=1)
     ran = []
     monkeypatch.setattr(agents, "evaluate", lambda *a, **k: ran.append(1) or {})
@@ -223,8 +222,7 @@ def test_7_eval_video_of_an_env_that_does_not_render_is_refused_before_any_episo
 
 
 def test_7_eval_unwritable_video_path_is_refused_before_any_episode(tmp_path, monkeypatch):
-    from soar_core import agents
-
+    from soar_core.train import agents
     job = finished_run(tmp_path / "out", iterations=1)
     ran = []
     monkeypatch.setattr(agents, "evaluate", lambda *a, **k: ran.append(1) or {})
@@ -272,7 +270,7 @@ def test_8_logs_follow_stops_when_the_run_process_is_dead(tmp_path):
     import sys
     import threading
 
-    from soar_core.results import write_status
+    from soar_core.data.results import write_status
 
     d = tmp_path / "run"
     d.mkdir()
@@ -329,8 +327,7 @@ def test_10_collect_experts_all_warm_up_budget_is_refused(tmp_path):
 
 
 def test_10_collect_experts_dry_run_and_threads(tmp_path, monkeypatch):
-    from soar_core import collect
-
+    from soar_core.demos import collect
     monkeypatch.setattr(collect, "collect_expert", lambda *a, **k: pytest.fail("trained"))
     res = runner.invoke(app, ["collect-experts", "--env", PENDULUM, "--steps", "15000",
                               "--threads", "1", "--dry-run", "--out", str(tmp_path / "e")])
@@ -339,8 +336,7 @@ def test_10_collect_experts_dry_run_and_threads(tmp_path, monkeypatch):
 
 
 def test_10_a_long_plan_into_the_checkout_asks_for_yes(monkeypatch):
-    from soar_core import collect
-
+    from soar_core.demos import collect
     monkeypatch.setattr(collect, "collect_expert", lambda *a, **k: pytest.fail("trained"))
     res = runner.invoke(app, ["collect-experts", "--env", "InvertedPendulum-v5",
                               "--steps", "3000000"])
@@ -359,8 +355,8 @@ def test_11_bf16_on_a_cpu_without_native_bf16_is_refused(monkeypatch):
 
 # ------------------------------------------------------------------------------ 12. smaller
 def test_12_a_packed_seeds_corrupt_checkpoint_is_named_in_its_log(tmp_path):
-    from soar_core.loop import CHECKPOINT, Trainer
-    from soar_core.runs import execute_packed
+    from soar_core.runs.execute import execute_packed
+    from soar_core.train.loop import CHECKPOINT, Trainer
 
     a, b = (tiny_job(tmp_path / "out", seed=s, iterations=2) for s in (0, 1))
     b.run_dir.mkdir(parents=True)

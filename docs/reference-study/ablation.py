@@ -10,7 +10,8 @@ from pathlib import Path
 
 import torch
 
-from soar_core.runs import execute, resolve
+from soar_core.runs.execute import execute
+from soar_core.runs.resolve import resolve
 
 torch.set_num_threads(1)
 out = Path(sys.argv[1])

@@ -13,13 +13,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import ExpertData
 from soar_core.errors import SoarError, did_you_mean
-from soar_core.experts import ExpertData
 from soar_core.hyperparams import env_hyperparams
 from soar_core.lazy import torch
-from soar_core.rewards import LearnedReward, RewardConfig
-from soar_core.rollout import Episodes
+from soar_core.learn.buffer import Batch, ReplayBuffer
+from soar_core.learn.rewards import LearnedReward, RewardConfig
 
 
 @dataclass

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from soar_core.lazy import networks, no_grad, torch
+from soar_core.learn.rewards import behaviour_clone
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.rewards import behaviour_clone
 
 
 @dataclass

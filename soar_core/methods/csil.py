@@ -35,8 +35,8 @@ import numpy as np
 
 from soar_core.errors import UsageError
 from soar_core.lazy import networks, torch
+from soar_core.learn.rewards import behaviour_clone
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.rewards import behaviour_clone
 
 PRIORS = ("gaussian", "squashed")
 

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from soar_core.data.episodes import Episodes
 from soar_core.errors import UsageError
 from soar_core.lazy import networks, torch
+from soar_core.learn.rewards import train_discriminator
 from soar_core.methods.base import Context, Method, to_tensor
-from soar_core.rewards import train_discriminator
-from soar_core.rollout import Episodes
 
 REWARD_FORMS = ("softplus", "logit")
 

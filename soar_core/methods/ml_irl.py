@@ -4,9 +4,9 @@ iteration on T (mean_agent r - mean_expert r). `ml-irl` uses a state-only reward
 
 from __future__ import annotations
 
+from soar_core.data.episodes import Episodes
+from soar_core.learn.rewards import ml_irl_update
 from soar_core.methods.base import RewardNetMethod, transitions
-from soar_core.rewards import ml_irl_update
-from soar_core.rollout import Episodes
 
 
 class MLIRL(RewardNetMethod):

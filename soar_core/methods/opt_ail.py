@@ -8,9 +8,9 @@ critic loss with OPT-AIL's optimism term, loss - lambda mean(Q), lambda = 1e-3
 
 from __future__ import annotations
 
+from soar_core.data.episodes import Episodes
+from soar_core.learn.rewards import ml_irl_update
 from soar_core.methods.base import RewardNetMethod, transitions
-from soar_core.rewards import ml_irl_update
-from soar_core.rollout import Episodes
 
 
 class OptAIL(RewardNetMethod):

@@ -10,7 +10,7 @@ replacement when there are at least `demos`, with replacement otherwise). Minimi
 on the trajectories D finds expert-like.
 
 States: like every state-only reward here, r reads s' (the state a transition lands in, see
-`soar_core.rewards`), so D is trained on, and the sums run over, next_observations s_1..s_T of
+`soar_core.learn.rewards`), so D is trained on, and the sums run over, next_observations s_1..s_T of
 expert and agent alike: the states D scores are exactly the ones SAC's reward is read on.
 D is trained each iteration (BCE, expert = 1, agent = 0) and never reinitialised.
 """
@@ -19,10 +19,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from soar_core.data.episodes import Episodes
 from soar_core.lazy import networks, torch
+from soar_core.learn.rewards import RewardConfig, train_discriminator
 from soar_core.methods.base import Context, RewardNetMethod, to_tensor
-from soar_core.rewards import RewardConfig, train_discriminator
-from soar_core.rollout import Episodes
 
 
 @dataclass

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from soar_core.buffer import Batch, ReplayBuffer
+from soar_core.learn.buffer import Batch, ReplayBuffer
 from soar_core.methods.base import Method
 
 

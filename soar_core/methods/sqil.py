@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from soar_core.buffer import Batch, ReplayBuffer
 from soar_core.lazy import torch
+from soar_core.learn.buffer import Batch, ReplayBuffer
 from soar_core.methods.base import Context, Method, to_tensor
 
 

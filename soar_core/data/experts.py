@@ -23,11 +23,11 @@ _std, random_return / _std (uniform-random policy over `random_episodes` >= 100 
 of D4RL-style normalisation), source (how the data was made), and free-form provenance
 (train_steps, seed, versions, import path, ...).
 An unfinished expert training may leave `carry.pt` (its state less the replay buffer, which
-`soar collect-experts` continues from; see `soar_core.collect`) and `carry.json` (where it is:
+`soar collect-experts` continues from; see `soar_core.demos.collect`) and `carry.json` (where it is:
 steps, last evaluation, wall time) beside them, or in their place.
 Anyone can produce this by hand with `numpy.savez_compressed` and `json.dump`, or import a file
 with `soar collect-experts --import PATH --env ENV` (the paper's states.pt/actions.pt, a Minari
-dataset, or a plain .npz; see `soar_core.importers`).
+dataset, or a plain .npz; see `soar_core.demos.importers`).
 
 Why soar keeps its own format rather than Minari's: a dataset is two small files that numpy
 and any JSON reader open with no extra dependency, that diff and archive well, and whose six
@@ -51,11 +51,11 @@ from typing import Any
 
 import numpy as np
 
-from soar_core.envs import ENVIRONMENTS
+from soar_core.data.envs import ENVIRONMENTS
+from soar_core.data.episodes import Episodes
+from soar_core.data.paths import default_expert_root
 from soar_core.errors import SoarError
 from soar_core.files import atomic_write_bytes, atomic_write_text
-from soar_core.paths import default_expert_root
-from soar_core.rollout import Episodes
 
 CARRY, CARRY_INFO = "carry.pt", "carry.json"  # an unfinished training (collect.py)
 ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated",
@@ -63,7 +63,7 @@ ARRAYS = ("observations", "actions", "next_observations", "rewards", "terminated
 DTYPES = {"observations": np.float32, "actions": np.float32, "next_observations": np.float32,
           "rewards": np.float32, "terminated": np.bool_, "episode_lengths": np.int64}
 RETURN_SOURCES = ("rollouts", "argument", "file", "rewards", "replay", "unknown")
-DEFAULT_ROOT = default_expert_root()  # see soar_core.paths: found from any folder
+DEFAULT_ROOT = default_expert_root()  # see soar_core.data.paths: found from any folder
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Reference curves to check soar against: the paper's released runs, shipped with soar.
 
-`soar_core/data/paper_curves/` holds every learning curve the IL-SOAR authors released (MIT
+`soar_core/report/paper_curves/` holds every learning curve the IL-SOAR authors released (MIT
 licence; README there). Its step axis is the paper's: iteration index x 5000 from 0, so a soar
 row at step (it + 1) x 5000 is the paper's it x 5000; `load_reference` shifts it onto soar's
 axis. Those runs trained their critics on the environment reward (the public code), which is
@@ -19,7 +19,7 @@ import pandas as pd
 
 from soar_core.hyperparams import env_hyperparams
 
-PAPER_DIR = Path(__file__).resolve().parent / "data" / "paper_curves"
+PAPER_DIR = Path(__file__).resolve().parent / "paper_curves"
 PAPER_TABLE = PAPER_DIR / "paper_curves.parquet"
 STEP_SHIFT = 5000  # the paper's step p is soar's step p + 5000
 LABEL = "paper (public code, env-reward critics)"

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from soar_core import reference, stats
-from soar_core.report_data import _Data
+from soar_core.report import reference, stats
+from soar_core.report.data import _Data
 
 VS_COLUMNS = ("env", "algo", "critic_reward", "step", "ours_mean", "ours_ci_low", "ours_ci_high",
               "ours_n", "ref_mean", "ref_std", "ref_n", "verdict")

@@ -21,19 +21,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from soar_core import absorbing
-from soar_core.agents import agent_state, save_agent
-from soar_core.buffer import ReplayBuffer
 from soar_core.config import RunConfig
-from soar_core.envs import action_bounds, env_info, make_env
+from soar_core.data.envs import action_bounds, env_info, make_env
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import DEFAULT_ROOT, load_expert
+from soar_core.data.results import append_log, atomic_torch_save, write_curve
 from soar_core.errors import SoarError
-from soar_core.experts import DEFAULT_ROOT, load_expert
 from soar_core.lazy import torch
+from soar_core.learn import absorbing
+from soar_core.learn.buffer import ReplayBuffer
+from soar_core.learn.rollout import run_episodes
+from soar_core.learn.sac import SAC
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
-from soar_core.results import append_log, atomic_torch_save, write_curve
-from soar_core.rollout import Episodes, run_episodes
-from soar_core.sac import SAC
+from soar_core.train.agents import agent_state, save_agent
 
 CHECKPOINT = "checkpoint.pt"
 LOSS_COLUMNS = ("critic_loss", "actor_loss", "q_mean", "q_std", "cost_loss", "reward_expert",
@@ -243,11 +244,10 @@ class Trainer:
         return row
 
     def bookkeeping(self, row: dict[str, Any]) -> None:
-        """The row to each writer asked for (`soar_core.tracking`: TensorBoard, W&B), each made on
+        """The row to each writer asked for (`soar_core.train.tracking`: TensorBoard, W&B), each made on
         the first row. A writer that fails is one warning in the log and is dropped for this
         attempt: bookkeeping never fails training, and the curve stays the source of truth."""
-        from soar_core import tracking
-
+        from soar_core.train import tracking
         wanted = {"TensorBoard": (self.cfg.loop.tensorboard, tracking.TensorBoardRun),
                   "W&B": (self.cfg.loop.wandb, tracking.WandbRun)}
         for name, (on, make) in wanted.items():

@@ -25,7 +25,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from soar_core.rollout import Episodes
+from soar_core.data.episodes import Episodes
 
 E = TypeVar("E", bound=Episodes)
 

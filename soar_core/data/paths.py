@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 
 EXPERT_DIR_VAR = "SOAR_EXPERT_DIR"
-SHIPPED = Path(__file__).resolve().parents[1] / "expert_data"
+SHIPPED = Path(__file__).resolve().parents[2] / "expert_data"
 
 
 def default_expert_root() -> Path:

@@ -23,13 +23,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from soar_core.buffer import Batch
 from soar_core.config import RunConfig
-from soar_core.experts import DEFAULT_ROOT
+from soar_core.data.experts import DEFAULT_ROOT
 from soar_core.lazy import networks, no_grad, torch
-from soar_core.loop import Diverged, Interrupted, Trainer, episode_seeds
+from soar_core.learn.buffer import Batch
+from soar_core.learn.sac import SAC
 from soar_core.methods import parse_algo
-from soar_core.sac import SAC
+from soar_core.train.loop import Diverged, Interrupted, Trainer, episode_seeds
 
 
 class PackedSAC(SAC):

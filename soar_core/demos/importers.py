@@ -18,7 +18,7 @@ Three inputs, recognised from the path:
   the id of a dataset in the local Minari store. Observations and actions must be arrays
   (Box spaces). Episode i gives (obs[t], act[t], obs[t+1]) for t < len(episode).
 * **A plain .npz** (or a soar dataset folder with demos.npz + meta.json), with soar's keys
-  (see `soar_core.experts`): `observations` and `actions` are required; episodes are given by
+  (see `soar_core.data.experts`): `observations` and `actions` are required; episodes are given by
   `episode_lengths` [E], or `episode_starts` [N] (bool, true at each episode's first step), or
   per-episode 3-D arrays [E, T, dim] (optionally with `episode_lengths` for padded ones; an
   `observations` array of [E, T+1, dim] carries the final state); without any of these, the
@@ -48,9 +48,8 @@ from typing import Any
 
 import numpy as np
 
-from soar_core.envs import env_info, make_env
-from soar_core.errors import SoarError
-from soar_core.experts import (
+from soar_core.data.envs import env_info, make_env
+from soar_core.data.experts import (
     DEFAULT_ROOT,
     ExpertData,
     as_expert_data,
@@ -58,6 +57,7 @@ from soar_core.experts import (
     save_expert,
     validate,
 )
+from soar_core.errors import SoarError
 
 # max |replayed s_{t+1} - stored s_{t+1}|: the median over steps must be below REPLAY_EXACT for
 # a layout to be accepted (a shifted alignment gives ~0.1); a step within REPLAY_CLOSE counts as
@@ -426,7 +426,7 @@ def import_expert(paths: list[Path], env_id: str, root: Path = DEFAULT_ROOT,
                   force: bool = False, seed: int = 0,
                   progress=None) -> tuple[ExpertData, list[str]]:
     """Read, check and save demonstrations for env_id; returns the data and warning lines."""
-    from soar_core.collect import RANDOM_EPISODES, random_return, versions
+    from soar_core.demos.collect import RANDOM_EPISODES, random_return, versions
 
     say = progress.phase if progress is not None else (lambda text: None)
     info = env_info(env_id)

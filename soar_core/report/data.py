@@ -3,7 +3,7 @@ the per-run preparation (``_Data``) that the tables and figures share, plus the 
 helpers and the atomic file writes used by both.
 
 Needs only numpy, pandas and json (no torch, gymnasium or matplotlib). The definitions of
-final score, completeness and normalisation are in the docstring of soar_core.report.
+final score, completeness and normalisation are in the docstring of soar_core.report.build.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from soar_core import stats
-from soar_core.done import done_problem, run_folders
+from soar_core.data.done import done_problem, run_folders
+from soar_core.report import stats
 
 REQUIRED_COLUMNS = ("env", "algo", "seed", "step", "det_return")
 TABULAR_ENV = "tabular-hard"

@@ -39,16 +39,17 @@ import numpy as np
 
 import soar_core
 from soar_core.config import RunConfig
-from soar_core.envs import action_bounds, env_info, make_env
+from soar_core.data.envs import action_bounds, env_info, make_env
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import CARRY, CARRY_INFO, DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
+from soar_core.data.results import atomic_torch_save, atomic_write_text, write_status
 from soar_core.errors import SoarError
-from soar_core.experts import CARRY, CARRY_INFO, DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.lazy import torch
-from soar_core.loop import CHECKPOINT, Trainer, checkpoint_step
-from soar_core.reference import PAPER_EXPERT_RETURNS
-from soar_core.results import atomic_torch_save, atomic_write_text, write_status
-from soar_core.rollout import Episodes, run_episodes
-from soar_core.runs import resolve
+from soar_core.learn.rollout import run_episodes
+from soar_core.report.reference import PAPER_EXPERT_RETURNS
+from soar_core.runs.resolve import resolve
+from soar_core.train.loop import CHECKPOINT, Trainer, checkpoint_step
 
 RANDOM_EPISODES = 100  # episodes of the uniform-random policy behind `random_return`
 TRAIN_DIR, TRAIN_CONFIG, FINAL = "training", "config.json", "final.pt"
@@ -378,7 +379,7 @@ def collect_from_run(run_dir: Path, episodes: int = 64, seed: int = 0, root: Pat
     """Demonstrations from any finished run's kept agent (`soar run --algos sac`, or an
     imitation run): `episodes` mean-action episodes with their true returns, stochastic ones for
     the stochastic score, and the random policy's return, in soar's expert format."""
-    from soar_core.agents import load_agent, rebuild
+    from soar_core.train.agents import load_agent, rebuild
 
     progress = progress or Progress()
     state = load_agent(run_dir, best)

@@ -16,10 +16,9 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from soar_core.config import RENAMED, LoopConfig, RunConfig
+from soar_core.config import RENAMED, LoopConfig, RunConfig, SACConfig
 from soar_core.errors import UsageError, did_you_mean
 from soar_core.methods import parse_algo
-from soar_core.sac import SACConfig
 
 OWN_OPTIONS = {"sac.critics": "--critics", "sac.sigma": "--clip", "sac.precision": "--precision",
                "sac.ensemble": "--ensemble"}

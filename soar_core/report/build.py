@@ -4,8 +4,8 @@ Needs only numpy, pandas, matplotlib (Agg, through ``Figure`` objects, so no pyp
 json and rich: a report can be made on a machine without torch or gymnasium.
 
 This module holds the public API (``build_report``, ``print_summary``, ``ReportSummary``;
-``load_results`` / ``load_scores`` are re-exported from soar_core.report_data), the tables
-and report.md; the figures are in soar_core.report_figures.
+``load_results`` / ``load_scores`` are re-exported from soar_core.report.data), the tables
+and report.md; the figures are in soar_core.report.figures.
 
 Definitions used throughout (also written into report.md):
 
@@ -21,8 +21,8 @@ Definitions used throughout (also written into report.md):
 * Seed-mean curves put the seeds of a method on the union of their evaluation steps by linear
   interpolation (no extrapolation); learning-curve bands are 95% percentile-bootstrap intervals
   of the seed mean (seeds resampled; none below 3 seeds), after an optional moving average
-  (``smooth``, soar_core.report_figures); aggregate intervals are stratified bootstrap percentile
-  intervals (soar_core.stats).
+  (``smooth``, soar_core.report.figures); aggregate intervals are stratified bootstrap percentile
+  intervals (soar_core.report.stats).
 * Sample efficiency: target = the baseline's final normalised return (last point of its
   seed-mean curve, or of the across-env average for ``all``); steps = first crossing with linear
   interpolation between evaluations. The ``--threshold`` variant (target = threshold on the
@@ -41,11 +41,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from soar_core import stats
 from soar_core.files import atomic_write_csv, atomic_write_text
-from soar_core.reference import LABEL as REFERENCE_LABEL
-from soar_core.reference import load_reference
-from soar_core.report_data import (
+from soar_core.report import stats
+from soar_core.report.data import (
     COMPLETE_FRACTION,
     ENV_REWARD_TAG,
     NORMALIZATIONS,
@@ -59,9 +57,11 @@ from soar_core.report_data import (
     load_results,
     load_scores,
 )
-from soar_core.report_figures import _fmt_steps as _fmt_steps  # re-exported (tests use it)
-from soar_core.report_figures import draw_figures, figure_captions
-from soar_core.report_reference import (
+from soar_core.report.figures import _fmt_steps as _fmt_steps  # re-exported (tests use it)
+from soar_core.report.figures import draw_figures, figure_captions
+from soar_core.report.reference import LABEL as REFERENCE_LABEL
+from soar_core.report.reference import load_reference
+from soar_core.report.vs_reference import (
     paper_only_frame,
     reference_curves,
     sentences,

@@ -39,7 +39,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from soar_core.files import atomic_path
-from soar_core.report_data import (
+from soar_core.report.data import (
     CONFIG_AXES,
     TABULAR_ENV,
     _curve_matrix,
@@ -545,8 +545,7 @@ def profile_taus(per: dict[str, list[np.ndarray]], n: int = 101) -> np.ndarray:
 
 def profile_figure(data: _Data, n_boot: int, seed: int) -> Figure | None:
     """(c') performance profiles: fraction of runs above each normalised final score."""
-    from soar_core import stats
-
+    from soar_core.report import stats
     scored = [e for e in data.envs(tabular=False) if data.norms[e].scored]
     per = {m: [data.final_scores(e, m) for e in scored if m in data.methods_in(e)]
            for m in data.methods}

@@ -7,37 +7,13 @@ termination (never keep stepping after a fall) and pair each s_t with the a_t ta
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
+from soar_core.data.episodes import Episodes
+
 Policy = Callable[[np.ndarray], np.ndarray]  # [n, obs_dim] -> [n, act_dim]
-
-
-@dataclass
-class Episodes:
-    """Episodes back to back (the same flat layout as `ExpertData`)."""
-
-    observations: np.ndarray
-    actions: np.ndarray
-    next_observations: np.ndarray
-    rewards: np.ndarray
-    terminated: np.ndarray
-    episode_lengths: np.ndarray
-
-    @property
-    def returns(self) -> np.ndarray:
-        ends = np.cumsum(self.episode_lengths)
-        return np.add.reduceat(self.rewards, ends - self.episode_lengths) if len(ends) else ends
-
-    @property
-    def steps(self) -> int:
-        return int(self.episode_lengths.sum())
-
-    def episode_slices(self) -> list[slice]:
-        ends = np.cumsum(self.episode_lengths)
-        return [slice(int(e - n), int(e)) for n, e in zip(self.episode_lengths, ends, strict=True)]
 
 
 def run_episodes(envs: list[gym.Env], policy: Policy, seeds: list[int], horizon: int) -> Episodes:

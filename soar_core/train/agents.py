@@ -26,16 +26,17 @@ from typing import Any
 
 import numpy as np
 
-from soar_core import absorbing
 from soar_core.config import RunConfig
-from soar_core.envs import action_bounds, env_info, make_env
+from soar_core.data.envs import action_bounds, env_info, make_env
+from soar_core.data.episodes import Episodes
+from soar_core.data.experts import DEFAULT_ROOT, load_expert
 from soar_core.errors import SoarError, UsageError
-from soar_core.experts import DEFAULT_ROOT, load_expert
 from soar_core.files import atomic_path, atomic_torch_save
 from soar_core.lazy import networks, torch
+from soar_core.learn import absorbing
+from soar_core.learn.rollout import run_episodes
 from soar_core.methods import parse_algo
 from soar_core.methods.base import Context, Method
-from soar_core.rollout import Episodes, run_episodes
 
 AGENT, BEST = "agent.pt", "agent_best.pt"
 FORMAT = 1

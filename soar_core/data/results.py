@@ -14,7 +14,7 @@ from typing import Any
 
 import pandas as pd
 
-from soar_core.done import (  # noqa: F401 - re-exported: results is where run files are read
+from soar_core.data.done import (  # noqa: F401 - re-exported: results is where run files are read
     CONFIG,
     CURVE,
     REQUIRED_COLUMNS,

@@ -11,32 +11,10 @@ With L = 1 the bonus vanishes and this is plain twin-critic SAC.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from soar_core.buffer import Batch
+from soar_core.config import SACConfig
 from soar_core.lazy import networks, torch
-
-
-@dataclass
-class SACConfig:
-    """The paper's SAC hyperparameters (algorithms.md section 2)."""
-
-    hidden: tuple[int, ...] = (256, 256)
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    alpha: float = 0.2  # fixed entropy temperature
-    gamma: float = 0.99
-    polyak: float = 0.995  # target <- polyak * target + (1 - polyak) * online
-    batch_size: int = 100
-    buffer_size: int = 1_000_000
-    critics: int = 1  # L, number of critic pairs
-    sigma: float = 0.0  # the clip of the ensemble std in the actor's objective
-    kappa: float = 1.0  # weight of the clipped std
-    q_penalty: float = 0.0  # lambda of OPT-AIL's -lambda * mean(Q) critic term (0 elsewhere)
-    precision: str = "fp32"  # "bf16": hidden-layer matmuls in bfloat16 (weights, losses fp32)
-    ensemble: str = "independent"  # the L pairs: "independent" | "dropout" | "shared" (below)
-    dropout: float = 0.01  # the dropout rate of ensemble "dropout" (DroQ's)
-
+from soar_core.learn.buffer import Batch
 
 PRECISIONS = ("fp32", "bf16")
 # independent: 2L MLPs (the paper); dropout: one DroQ pair, L stochastic passes as the members;
