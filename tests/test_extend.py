@@ -16,6 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from soar_cli.app import app
+from soar_core import api
 from soar_core.data.experts import ExpertData, save_expert
 from soar_core.hyperparams import ENV_HYPERPARAMS, EnvHyperparams
 from soar_core.methods import METHODS
@@ -98,26 +99,32 @@ def extended(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 def test_a_new_method_and_env_run_end_to_end(extended: Path, tmp_path: Path) -> None:
     runner = CliRunner()
-    listed = runner.invoke(app, ["list", "--expert-dir", str(extended)])
+    listed = runner.invoke(app, ["list", "--json", "--expert-dir", str(extended)])
     assert listed.exit_code == 0, listed.output
-    assert "toy" in listed.output and "toy+soar" in listed.output
+    names = json.loads(listed.output)
+    assert {"toy", "toy+soar"} <= set(names["algorithms"]) and ENV in names["environments"]
+
+    # the table entry is what a run of the new env starts from (its budget, loop and SAC values)
+    cfg = api.configure("toy+soar", ENV, expert_dir=extended)
+    assert (cfg.steps, cfg.loop.iteration_steps, cfg.sac.hidden) == (200, 100, (16, 16))
+    assert cfg.sac.critics == 4 and cfg.base_algo == "toy"
 
     out = tmp_path / "results"
     res = runner.invoke(app, ["run", "--algos", "toy,toy+soar", "--envs", ENV, "--seeds", "1",
                               "--experts", "4", "--backend", "debug", "--out", str(out),
                               "--expert-dir", str(extended)])
     assert res.exit_code == 0, res.output
-    folders = sorted(p for p in out.iterdir() if p.name.startswith(ENV))
-    assert [p.name.split("__")[1] for p in folders] == ["toy", "toy+soar"]
-    for folder in folders:
+    folders = {p.name.split("__")[1]: p for p in out.iterdir() if p.name.startswith(ENV)}
+    assert sorted(folders) == ["toy", "toy+soar"]
+    for algo, folder in folders.items():
         curve = pd.read_parquet(folder / "curve.parquet")
         assert curve["step"].tolist() == [100, 200]  # the table entry's budget and iteration
         assert np.isfinite(curve["det_return"]).all()
         cfg = json.loads((folder / "config.json").read_text())
         assert cfg["sac"]["hidden"] == [16, 16] and cfg["loop"]["horizon"] == 20
-        assert cfg["sac"]["critics"] == (4 if folder.name.split("__")[1] == "toy+soar" else 1)
+        assert cfg["sac"]["critics"] == (4 if algo == "toy+soar" else 1)
     # SOAR's ensemble really trained on the toy method's reward: its critics disagree
-    soar_curve = pd.read_parquet(folders[1] / "curve.parquet")
+    soar_curve = pd.read_parquet(folders["toy+soar"] / "curve.parquet")
     assert (soar_curve["q_std"] > 0).all()
 
     rep = runner.invoke(app, ["report", str(out), "--out", str(tmp_path / "report"),
