@@ -233,7 +233,7 @@ def test_7_eval_unwritable_video_path_is_refused_before_any_episode(tmp_path, mo
 
 
 def test_7_eval_reads_the_expert_folder_the_run_recorded(tmp_path):
-    from soar_cli.app import eval_expert_root
+    from soar_cli.inspect_cmd import eval_expert_root
 
     root = tmp_path / "experts"
     shutil.copytree(EXPERTS / PENDULUM, root / PENDULUM)
