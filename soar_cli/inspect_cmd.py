@@ -316,7 +316,7 @@ def show(
     out.print(t)
     st = read_status(run_dir)
     state = st.get("state", "unknown")
-    if state in ("done", "unknown"):  # the one definition of done (results.done_problem)
+    if state in ("done", "unknown"):  # the one definition of done (data/done.py)
         why = run_curve_problem(run_dir)
         state = "done" if why is None else f"incomplete ({why})"
     out.print(f"state: {state}"
