@@ -29,7 +29,8 @@ from soar_core.learn.networks import GaussianPolicy, RewardNet, TanhGaussianActo
 from soar_core.learn.sac import SAC
 from soar_core.methods import METHODS
 from soar_core.methods import rkl as rkl_module
-from soar_core.report.data import ENV_REWARD_TAG, _method_labels
+from soar_core.report.data import _method_labels
+from soar_core.report.load import ENV_REWARD_TAG
 from soar_core.runs.resolve import resolve
 from soar_core.tabular import TabularConfig, run_tabular
 from soar_core.train.loop import Trainer

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 
 from soar_core.report import figures as rf
 from soar_core.report.build import build_report
-from soar_core.report.data import _clean, _curve_matrix, _prepare
+from soar_core.report.data import _curve_matrix, _prepare
+from soar_core.report.load import _clean
 
 STEPS = np.arange(5_000, 100_001, 5_000)
 ENVS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Humanoid-v5", "Walker2d-v5", "Swimmer-v5")
