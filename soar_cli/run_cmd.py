@@ -170,22 +170,32 @@ def run(
     if study is None:
         if part is not None:
             raise UsageError("--part picks parts of a --study file")
-        return _run(**opts)
+        plan = _run(**opts)
+        if plan is not None:
+            out.print_json(json.dumps(plan))
+        return
     from soar_cli.studies import load_parts
 
     given = {n for n in opts if ctx.get_parameter_source(n).name == "COMMANDLINE"}
-    problems = []
+    problems, plans = [], []
     for name, options in load_parts(study, parse_list(part, str, "part")):
         if name is not None:
             err.print(f"[bold]{study}, part {name}[/bold]", highlight=False)
         try:  # one part's unfinished runs do not keep the next part from running
-            _run(**(opts | {k: v for k, v in options.items() if k not in given}))
+            plan = _run(**(opts | {k: v for k, v in options.items() if k not in given}))
+            if plan is not None:
+                plans.append({"part": name, **plan})
         except UsageError:
             raise
         except SoarError as e:
             if name is None:
                 raise
             problems.append(f"part {name}: {e}")
+    if plans:  # --dry-run --json: one document, every part's runs also listed together
+        out.print_json(json.dumps({
+            "study": str(study), "runs": [r for p in plans for r in p["runs"]],
+            "core_hours": {"total": sum(p["core_hours"]["total"] for p in plans)},
+            "parts": plans} if len(plans) > 1 or plans[0]["part"] is not None else plans[0]))
     if problems:
         raise SoarError("; ".join(problems))
 
@@ -195,8 +205,9 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
          backend, workers, threads, seeds_per_job, parallel, partition, time_min, cpus, gpus,
          mem_gb, account, qos, sbatch, out_dir, expert_dir, device, dry_run, json_, force, keep_best,
          tensorboard, wandb, optimism,
-         beta, n_actions, epsilon, gamma, iterations, trajectory) -> None:
-    """`soar run` once its options (and a study file's) are known."""
+         beta, n_actions, epsilon, gamma, iterations, trajectory) -> dict[str, Any] | None:
+    """`soar run` once its options (and a study file's) are known; with --dry-run --json, the
+    plan as data (the caller prints it: a study's parts become one document)."""
     if algos is None:
         raise UsageError("--algos is required (or --study FILE)")
     if envs is None:
@@ -269,8 +280,7 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
                          "reports runs")
     if dry_run:
         if json_:
-            out.print_json(json.dumps(plan_json(jobs, out_dir)))
-            return
+            return plan_json(jobs, out_dir)
         warm_up_warnings()
         changed = any(j.changed for j in jobs)
         rows = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -57,6 +58,21 @@ def test_a_dry_run_plans_every_part_and_part_picks_one(tmp_path) -> None:
     assert res.exit_code == 0 and len(rows) == 1
     res = CliRunner().invoke(app, ["run", "--algos", "ml-irl", "--part", "a", "--dry-run", *out])
     assert res.exit_code == 2 and "--part picks parts of a --study file" in res.output
+
+
+def test_a_json_dry_run_of_a_study_is_one_document(tmp_path) -> None:
+    """`--dry-run --json` of a study with parts parses as one JSON object: every part's plan, and
+    all their runs together (a script reads N planned runs from `runs`)."""
+    f = tmp_path / "s.yaml"
+    f.write_text(STUDY)
+    res = CliRunner().invoke(app, ["run", "--study", str(f), "--dry-run", "--json", "--out",
+                                   str(tmp_path / "runs")])
+    assert res.exit_code == 0, res.output
+    plan = json.loads(res.stdout)
+    assert [p["part"] for p in plan["parts"]] == ["base", "remedy"]
+    assert [len(p["runs"]) for p in plan["parts"]] == [2, 1] and len(plan["runs"]) == 3
+    assert plan["core_hours"]["total"] == pytest.approx(
+        sum(p["core_hours"]["total"] for p in plan["parts"]))
 
 
 def test_the_honest_study_file_plans_its_committed_folders() -> None:

@@ -5,19 +5,37 @@
 For each configuration (run id less the seed) and seed: the deterministic return at 50k, 100k,
 150k, 200k, 250k and 300k policy-phase steps, the best evaluation so far, the final score of a
 done run (mean over the last 10% of evaluations, as `soar report` computes it) and the run's
-state with the step it reached; then n of N runs done. Numbers are read, never typed.
+state with the step it reached; then n of N runs done, N the runs the study file plans (`soar run
+--study studies/honest-study.yaml --dry-run --json`; a planned run not started yet is listed as
+"planned"). Numbers are read, never typed.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
 
 CHECKPOINTS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
+STUDY = Path(__file__).resolve().parents[2] / "studies" / "honest-study.yaml"
+REMEDIES = ("absorbing", "reward_center", "reward_zero_init")
+
+
+def planned_runs() -> list[dict]:
+    """Every run the study file plans (all its parts), as `soar run --dry-run --json` lists them."""
+    out = subprocess.run([sys.executable, "-m", "soar_cli.app", "run", "--study", str(STUDY),
+                          "--dry-run", "--json"], capture_output=True, text=True, check=True,
+                         cwd=STUDY.parents[1])
+    runs, text, at = [], out.stdout, 0
+    while text[at:].strip():  # one JSON object per part of the study
+        obj, end = json.JSONDecoder().raw_decode(text[at:].lstrip())
+        at = len(text) - len(text[at:].lstrip()) + end
+        runs += obj["runs"]
+    return runs
 
 
 def config_label(cfg: dict) -> str:
@@ -29,7 +47,15 @@ def config_label(cfg: dict) -> str:
 
 def main(root: Path) -> None:
     rows = []
-    for d in sorted(p for p in root.iterdir() if (p / "config.json").exists()):
+    plan = planned_runs()
+    for run in plan:  # planned, not started: no folder with a curve yet
+        if not (root / Path(run["run_dir"]).name / "curve.parquet").exists():
+            on = [k.split(".")[1] for k, v in run["set"].items()
+                  if k.split(".")[1] in REMEDIES and str(v).lower() == "true"]
+            rows.append({"config": run["algo"] + (" + " + " + ".join(on) if on else ""),
+                         "steps": run["steps"], "seed": run["seed"], "state": "planned",
+                         "reached": 0})
+    for d in sorted(p for p in root.iterdir() if (p / "curve.parquet").exists()):
         cfg = json.loads((d / "config.json").read_text())
         state = json.loads((d / "status.json").read_text()).get("state", "?") \
             if (d / "status.json").exists() else "?"
@@ -49,7 +75,7 @@ def main(root: Path) -> None:
     df = pd.DataFrame(rows)
     counts = df["state"].value_counts()
     started = df[df["reached"] > 0]
-    print(f"**{int(counts.get('done', 0))} of {len(df)} run folders done** ("
+    print(f"**{int(counts.get('done', 0))} of {len(plan)} planned runs done** ("
           + ", ".join(f"{n} {s}" for s, n in counts.items()) + f"); {len(started)} started. "
           "`soar run --study studies/honest-study.yaml --dry-run` lists every planned run.\n")
     cols = ["config", "steps", "seed", "state", "reached",
