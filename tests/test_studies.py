@@ -86,3 +86,17 @@ def test_the_honest_study_file_plans_its_committed_folders() -> None:
     assert committed and committed <= planned
     res = CliRunner().invoke(app, ["run", "--study", study, "--part", "a", "--dry-run"])
     assert len([ln for ln in res.output.splitlines() if ln.startswith("Hopper-v5\t")]) == 6
+
+
+def test_the_ensemble_study_file_plans_its_committed_folders() -> None:
+    """The reused arm of docs/ensemble-study is the reference study's env-reward runs under their
+    own names (sac.ensemble is id-neutral at independent), so the study counts them done."""
+    study = str(ROOT / "studies/ensemble-study.yaml")
+    res = CliRunner().invoke(app, ["run", "--study", study, "--dry-run"])
+    assert res.exit_code == 0, res.output
+    planned = {ln.split("\t")[-1] for ln in res.output.splitlines() if ln.startswith("Hopper-v5\t")}
+    assert len(planned) == 12
+    committed = {d.name for d in (ROOT / "docs/ensemble-study/runs").glob("Hopper-v5__*")}
+    assert len(committed) >= 6 and committed <= planned
+    reused = {d.name for d in (ROOT / "docs/reference-study/runs").glob("Hopper-v5__*")}
+    assert len(committed & reused) == 6
