@@ -3,6 +3,7 @@ median rule fed by each evaluation, resumable, with the best trial written as a 
 
 from __future__ import annotations
 
+import signal
 import socket
 
 import optuna
@@ -91,10 +92,23 @@ def test_bad_tune_input_is_one_line(args, needle, tmp_path) -> None:
     assert res.exit_code == 2 and needle in res.output, res.output
 
 
+class Deadline(Exception):
+    pass
+
+
 def test_a_search_whose_trials_all_fail_stops_with_one_line(tmp_path, monkeypatch) -> None:
     def broken(spec, trial):
         raise t.SoarError("trial failed: see its log")
 
+    def too_long(signum, frame):  # a search that never stops fails the test instead of hanging
+        raise Deadline("the all-failing search did not stop within 60 s")
+
     monkeypatch.setattr(t, "run_trial", broken)
-    res = CliRunner().invoke(app, tune_args(tmp_path / "tune"))
+    previous = signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(60)
+    try:
+        res = CliRunner().invoke(app, tune_args(tmp_path / "tune"))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
     assert res.exit_code == 1 and "3 trials in a row failed" in res.output, res.output
