@@ -54,8 +54,10 @@ from typing import Any
 import submitit
 
 from soar_core.config import RunConfig
-from soar_core.data.results import atomic_write_text, read_json_object, read_status, write_status
+from soar_core.data.done import read_json_object, read_status
+from soar_core.data.results import write_status
 from soar_core.errors import SoarError, UsageError
+from soar_core.files import atomic_write_text
 from soar_core.runs.execute import (
     STOP_SIGNALS,
     execute_packed,

@@ -143,7 +143,7 @@ def status(results: Annotated[Path, typer.Argument(help="results folder")] = Pat
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
     from soar_cli.backends import slurm_jobs_alive
     from soar_cli.sweep import print_outcome, status_records
-    from soar_core.data.results import run_folders
+    from soar_core.data.done import run_folders
 
     if not results.is_dir():
         raise SoarError(f"no results folder at {results}")
@@ -283,7 +283,7 @@ def show(
     """A run's whole resolved configuration (the keys `--set` takes), its state and provenance;
     or, with --algo and --env, the preset a new run would start from and where each value is
     declared."""
-    from soar_core.data.results import CONFIG, read_json_object, read_status, run_curve_problem
+    from soar_core.data.done import CONFIG, read_json_object, read_status, run_curve_problem
 
     if run_dir is None:
         if not (algo and env):

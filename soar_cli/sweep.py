@@ -37,18 +37,11 @@ from soar_cli.backends import (
     slurm_jobs_alive,
 )
 from soar_core.config import RunConfig
+from soar_core.data.done import CONFIG, read_curve, read_json_object, read_status, run_curve_problem
 from soar_core.data.experts import expert_warnings
-from soar_core.data.results import (
-    CONFIG,
-    LOG,
-    atomic_write_text,
-    read_curve,
-    read_json_object,
-    read_status,
-    run_curve_problem,
-    write_status,
-)
+from soar_core.data.results import LOG, write_status
 from soar_core.errors import SoarError, UsageError
+from soar_core.files import atomic_write_text
 from soar_core.methods import parse_algo
 from soar_core.runs.execute import is_done
 from soar_core.runs.overrides import apply, check_inert, check_keys, differences

@@ -16,8 +16,10 @@ from rich.console import Console
 from rich.table import Table
 
 from soar_core.config import SCHEMA_VERSION
-from soar_core.data.results import CONFIG, atomic_write_text, read_status, write_curve, write_status
+from soar_core.data.done import CONFIG, read_status
+from soar_core.data.results import write_curve, write_status
 from soar_core.errors import UsageError
+from soar_core.files import atomic_write_text
 from soar_core.tabular import ENV_ID, TabularConfig, run_tabular, summarise_tabular
 
 TABULAR_ALGOS = ("tabular", "tabular+soar")

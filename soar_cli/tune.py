@@ -225,7 +225,7 @@ def best_study_file(spec: TuneSpec, study: Any) -> Path:
     """`OUT/best.yaml`: the best trial as a study file (`soar run --study` runs it)."""
     import yaml
 
-    from soar_core.data.results import atomic_write_text
+    from soar_core.files import atomic_write_text
     from soar_core.runs.overrides import as_set_value
 
     best = study.best_trial

@@ -60,7 +60,7 @@ def run(algo: str, env: str, seed: int = 0, steps: int | None = None, out: str |
 def load_curves(path: str | Path) -> pd.DataFrame:
     """Every learning curve under `path` (a run folder, or a folder of run folders, as `soar
     report` reads them), one row per evaluation, with the run's folder and state."""
-    from soar_core.data.results import read_curve, read_status, run_folders
+    from soar_core.data.done import read_curve, read_status, run_folders
 
     path = Path(path)
     dirs = [path] if (path / "curve.parquet").exists() else run_folders(path)[0]

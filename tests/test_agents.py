@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 
 from soar_cli.app import app
 from soar_cli.sweep import run_sweep
+from soar_core.data.done import read_curve
 from soar_core.data.experts import load_expert
-from soar_core.data.results import read_curve
 from soar_core.learn.sac import SAC
 from soar_core.methods import parse_algo
 from soar_core.runs.resolve import resolve

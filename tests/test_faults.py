@@ -30,8 +30,9 @@ from soar_cli.app import app
 from soar_cli.backends import RunJob, effective_state, is_live
 from soar_cli.sweep import run_sweep
 from soar_core.data import experts as experts_module
+from soar_core.data.done import read_curve, read_status
 from soar_core.data.experts import load_expert, save_expert
-from soar_core.data.results import read_curve, read_status, write_status
+from soar_core.data.results import write_status
 from soar_core.errors import SoarError
 from soar_core.learn.sac import SAC
 from soar_core.runs.execute import execute, is_done

@@ -22,7 +22,7 @@ from soar_cli.app import app
 from soar_cli.backends import Task
 from soar_cli.sweep import packs_of, run_sweep
 from soar_core.config import SACConfig
-from soar_core.data.results import read_curve, read_status
+from soar_core.data.done import read_curve, read_status
 from soar_core.learn.buffer import Batch
 from soar_core.learn.sac import SAC
 from soar_core.runs.execute import execute, execute_packed

@@ -17,7 +17,7 @@ from rich.console import Console
 
 from soar_cli.backends import SlurmOptions
 from soar_cli.sweep import SUBMITIT_DIR, run_sweep
-from soar_core.data.results import read_curve, read_status
+from soar_core.data.done import read_curve, read_status
 from soar_core.train.loop import CHECKPOINT
 
 

@@ -21,7 +21,8 @@ from soar_cli import backends
 from soar_cli.app import app
 from soar_cli.backends import effective_state, parse_sbatch, run_lock
 from soar_cli.sweep import expand_grid, run_sweep
-from soar_core.data.results import read_curve, read_status, write_status
+from soar_core.data.done import read_curve, read_status
+from soar_core.data.results import write_status
 from soar_core.errors import UsageError
 from soar_core.runs.resolve import resolve
 from soar_core.train.loop import CHECKPOINT

@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 from soar_cli.app import app
 from soar_cli.backends import effective_state
 from soar_cli.sweep import run_sweep
-from soar_core.data.results import read_curve, read_status
+from soar_core.data.done import read_curve, read_status
 from soar_core.report.build import build_report
 from soar_core.runs.execute import execute, is_done
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from soar_core.config import RunConfig
-from soar_core.data.results import atomic_write_text
+from soar_core.files import atomic_write_text
 
 for folder in sorted(Path(sys.argv[1]).iterdir()):
     cfg = RunConfig.from_dict(json.loads((folder / "config.json").read_text()))

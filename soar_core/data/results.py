@@ -14,27 +14,8 @@ from typing import Any
 
 import pandas as pd
 
-from soar_core.data.done import (  # noqa: F401 - re-exported: results is where run files are read
-    CONFIG,
-    CURVE,
-    REQUIRED_COLUMNS,
-    STATUS,
-    curve_problem,
-    done_problem,
-    expected_steps,
-    is_run_folder,
-    read_curve,
-    read_json_object,
-    read_status,
-    run_curve_problem,
-    run_folders,
-)
-from soar_core.files import (  # noqa: F401 - re-exported: the run files' writers
-    atomic_torch_save,
-    atomic_write_bytes,
-    atomic_write_parquet,
-    atomic_write_text,
-)
+from soar_core.data.done import CURVE, STATUS, curve_problem, read_curve
+from soar_core.files import atomic_write_parquet, atomic_write_text
 
 LOG = "log.txt"
 

@@ -42,8 +42,9 @@ from soar_core.config import RunConfig
 from soar_core.data.envs import action_bounds, env_info, make_env
 from soar_core.data.episodes import Episodes
 from soar_core.data.experts import CARRY, CARRY_INFO, DEFAULT_ROOT, ExpertData, dataset_dir, save_expert
-from soar_core.data.results import atomic_torch_save, atomic_write_text, write_status
+from soar_core.data.results import write_status
 from soar_core.errors import SoarError
+from soar_core.files import atomic_torch_save, atomic_write_text
 from soar_core.hyperparams import EXPERT_EVAL_EPISODES, EXPERT_RANDOM_EPISODES, env_hyperparams
 from soar_core.lazy import torch
 from soar_core.learn.rollout import run_episodes

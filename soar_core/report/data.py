@@ -189,7 +189,7 @@ def _mark_complete(runs: dict[tuple[str, str, int], _Run]) -> list[str]:
     """Decide which runs are finished; returns notes for groups with no finished run.
 
     A run from a result folder is complete when it is done as every command decides it
-    (`results.done_problem`: status done, the whole finite curve of its run id up to the
+    (`done.done_problem`: status done, the whole finite curve of its run id up to the
     budget); one without that information (a table) when it ends at >= 95% of the longest run of
     its env and method. A group with no complete run at all (a sweep still running) falls back
     to the 95% rule so that a progress report still shows it, except for runs whose status says

@@ -15,19 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from soar_core.config import RunConfig
+from soar_core.data.done import CONFIG, done_problem, read_curve, read_status
 from soar_core.data.experts import DEFAULT_ROOT
-from soar_core.data.results import (
-    CONFIG,
-    LOG,
-    append_log,
-    atomic_write_text,
-    clean_temp_files,
-    done_problem,
-    read_curve,
-    read_status,
-    write_status,
-)
+from soar_core.data.results import LOG, append_log, clean_temp_files, write_status
 from soar_core.errors import SoarError
+from soar_core.files import atomic_write_text
 from soar_core.lazy import torch
 from soar_core.runs import provenance
 from soar_core.runs.resolve import verify_expert_data
@@ -36,7 +28,7 @@ from soar_core.train.packed import NotPackable, PackedTrainer
 
 
 def is_done(run_dir: Path, cfg: RunConfig | None = None) -> bool:
-    """Done as `results.done_problem` defines it (status done, and the whole curve of this run
+    """Done as `data.done.done_problem` defines it (status done, and the whole curve of this run
     id, finite, up to the budget). A damaged (unreadable) status.json is decided from the curve:
     a complete curve of this configuration is kept and the status repaired, never retrained."""
     if done_problem(run_dir, cfg) is not None:

@@ -85,7 +85,8 @@ def start(run_dir: Path, cfg: RunConfig, expert_root: Path, device: str, threads
     """Record an attempt's start (a fresh run or a resume), keeping earlier attempts. A damaged
     provenance.json is kept aside (`provenance.json.corrupt-<time>`, its earlier attempts are
     in it) and a new one started; returns the line for the run's log that says so."""
-    from soar_core.data.results import atomic_write_text, read_json_object
+    from soar_core.data.done import read_json_object
+    from soar_core.files import atomic_write_text
 
     path, note = run_dir / PROVENANCE, None
     old = read_json_object(path)
@@ -111,7 +112,8 @@ def start(run_dir: Path, cfg: RunConfig, expert_root: Path, device: str, threads
 
 def finish(run_dir: Path, state: str) -> None:
     """Close the latest attempt with its end time and outcome."""
-    from soar_core.data.results import atomic_write_text, read_json_object
+    from soar_core.data.done import read_json_object
+    from soar_core.files import atomic_write_text
 
     record = read_json_object(run_dir / PROVENANCE)
     if not record or not record.get("attempts") or "ended" in record["attempts"][-1]:
@@ -128,7 +130,7 @@ def finish(run_dir: Path, state: str) -> None:
 def recorded_expert_root(run_dir: Path) -> Path | None:
     """The expert-data folder a run trained on, as its provenance.json recorded it (None when it
     recorded none, or the file is gone): `soar eval` and `api.evaluate` read demonstrations there."""
-    from soar_core.data.results import read_json_object
+    from soar_core.data.done import read_json_object
 
     record = (read_json_object(Path(run_dir) / PROVENANCE) or {}).get("expert_data")
     where = record.get("path") if isinstance(record, dict) else None

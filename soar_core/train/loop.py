@@ -25,8 +25,9 @@ from soar_core.config import RunConfig
 from soar_core.data.envs import action_bounds, env_info, make_env
 from soar_core.data.episodes import Episodes
 from soar_core.data.experts import DEFAULT_ROOT, load_expert
-from soar_core.data.results import append_log, atomic_torch_save, write_curve
+from soar_core.data.results import append_log, write_curve
 from soar_core.errors import SoarError
+from soar_core.files import atomic_torch_save
 from soar_core.lazy import torch
 from soar_core.learn import absorbing
 from soar_core.learn.buffer import ReplayBuffer
