@@ -192,10 +192,13 @@ def run(
                 raise
             problems.append(f"part {name}: {e}")
     if plans:  # --dry-run --json: one document, every part's runs also listed together
-        out.print_json(json.dumps({
-            "study": str(study), "runs": [r for p in plans for r in p["runs"]],
-            "core_hours": {"total": sum(p["core_hours"]["total"] for p in plans)},
-            "parts": plans} if len(plans) > 1 or plans[0]["part"] is not None else plans[0]))
+        if plans[0]["part"] is None:  # a study without parts: its plan as a grid's
+            doc = {k: v for k, v in plans[0].items() if k != "part"}
+        else:
+            doc = {"study": str(study), "runs": [r for p in plans for r in p["runs"]],
+                   "core_hours": {"total": sum(p["core_hours"]["total"] for p in plans)},
+                   "parts": plans}
+        out.print_json(json.dumps(doc))
     if problems:
         raise SoarError("; ".join(problems))
 
