@@ -1,8 +1,9 @@
-"""Run configuration: one `RunConfig` per run, resolved once (`runs.resolve`) and carried whole.
+"""Run configuration: one `RunConfig` per run, resolved once (`runs/resolve.py`) and carried whole.
 
-A run is fully described by a `RunConfig`; its hash is the run id, so every hyperparameter that
-changes the result must live here. The values come from the dataclass defaults, the per-env table
-(`soar_core.hyperparams`) and the method's own table, then the command line.
+A run is fully described by a `RunConfig` (with its `SACConfig` and `LoopConfig`); its hash is the
+run id, so every hyperparameter that changes the result must live here. The values come from the
+dataclass defaults, the per-env table (`soar_core.hyperparams`) and the method's own table, then
+the command line. This module imports nothing of soar: every part may read a config.
 """
 
 from __future__ import annotations

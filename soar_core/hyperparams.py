@@ -2,7 +2,7 @@
 method, in one table (rl-baselines3-zoo's per-env blocks, written as typed Python).
 
 Where the other values live, each declared once:
-- defaults: SAC's in `sac.SACConfig`, the loop's in `config.LoopConfig`, each method's in its own
+- defaults: SAC's in `config.SACConfig`, the loop's in `config.LoopConfig`, each method's in its own
   module's Config dataclass;
 - a method's per-env values (sigma of +soar, RKL's discriminator depth on Ant) in that method's
   `per_env` table, next to its defaults;
