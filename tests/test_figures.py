@@ -176,6 +176,10 @@ def test_smoothing_window_and_raw_mean_behind() -> None:
     v = np.array([0.0, 3.0, 0.0, 3.0, 0.0, 3.0])
     np.testing.assert_allclose(rf.smooth_values(v, 3), [1.5, 1.0, 2.0, 1.0, 2.0, 1.5])
     np.testing.assert_array_equal(rf.smooth_values(v, 0), v)
+    # a run with fewer evaluations than the window (one just started beside long ones) keeps its
+    # length: each point the mean of the evaluations the window holds
+    np.testing.assert_allclose(rf.smooth_values(np.array([1.0, 3.0]), 7), [2.0, 2.0])
+    np.testing.assert_allclose(rf.smooth_values(np.array([0.0, 3.0, 6.0]), 5), [3.0, 3.0, 3.0])
     data = make_data([rows("Hopper-v5", "ml-irl", s, noisy(s)) for s in range(3)])
     raw_fig = rf.learning_curves_figure(data, smooth=0)
     fig = rf.learning_curves_figure(data, smooth=5)
@@ -187,6 +191,20 @@ def test_smoothing_window_and_raw_mean_behind() -> None:
     assert not lines_by(raw_fig, "raw")  # --smooth 0: raw, nothing behind
     assert "moving average over 5 evaluations" in fig.get_suptitle()
     assert "raw" in raw_fig.get_suptitle()
+
+
+def test_a_run_shorter_than_the_window_is_drawn_beside_long_ones() -> None:
+    """A seed just started (2 evaluations) beside finished ones, smoothed over 7: its smoothed
+    curve keeps its own 2 steps (the report once failed here: "fp and xp are not of the same
+    length")."""
+    frames = [rows("Hopper-v5", "ml-irl", s, noisy(s)) for s in range(2)]
+    frames.append(rows("Hopper-v5", "ml-irl", 2, [100.0, 300.0], steps=STEPS[:2]))
+    data = make_data(frames)
+    fig = rf.learning_curves_figure(data, smooth=7)
+    mean = lines_by(fig, "mean")["ml-irl"]
+    assert len(mean.get_xdata()) == STEPS.size
+    short = [r for r in rf._smoothed(data, 7).group("Hopper-v5", "ml-irl") if r.seed == 2][0]
+    assert short.raw.size == 2
 
 
 def test_default_smoothing_depends_on_curve_length() -> None:

@@ -71,8 +71,11 @@ def smooth_values(values: np.ndarray, k: int) -> np.ndarray:
         return v.copy()
     ok = np.isfinite(v)
     kernel = np.ones(int(k))
-    num = np.convolve(np.where(ok, v, 0.0), kernel, mode="same")
-    den = np.convolve(ok.astype(float), kernel, mode="same")
+    # the centred part of the full convolution: `mode="same"` would return max(k, n) values, so
+    # a run with fewer evaluations than the window (one just started) would grow to k of them
+    at = slice((int(k) - 1) // 2, (int(k) - 1) // 2 + v.size)
+    num = np.convolve(np.where(ok, v, 0.0), kernel, mode="full")[at]
+    den = np.convolve(ok.astype(float), kernel, mode="full")[at]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den > 0, num / np.maximum(den, 1), np.nan)
 
