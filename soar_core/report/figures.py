@@ -165,21 +165,33 @@ def learning_curves_figure(data: _Data,
     ref: dict[str, Any] = {}
     greys: dict[str, str] = {}
     lines: dict[str, Any] = {}
+    partials: dict[str, list[int]] = {}
     for ax, env in zip(axes, envs, strict=True):
         norm = data.norms[env] if normalized else None
         drawn_ref: set[tuple] = set()
         top = float(data.df.loc[data.df["env"] == env, "step"].max())
         methods = data.methods_in(env)
         for m in methods:
-            runs = sm.group(env, m)
+            # the mean and band over the complete seeds (a seed mean over a set of seeds that
+            # changes along the curve jumps where a partial one ends); partial seeds drawn
+            # dotted beside it, or in the mean where no seed is complete yet
+            every_run = sm.group(env, m)
+            done = [r for r in every_run if r.complete]
+            runs, partial = (done, [r for r in every_run if not r.complete]) if done \
+                else (every_run, [])
             grid, mat = _curve_matrix(runs, common=False, value=value)
             if not grid.size:
                 continue
             st = styles[m]
             mean, lo, hi, n = bootstrap_band(mat, seed=len(handles))
             kw = {"color": st["color"], "ls": st["linestyle"]}
+            for r in partial:
+                ax.plot(r.steps, getattr(r, value), color=st["color"], ls=":", lw=0.8,
+                        alpha=0.6, zorder=2, gid=f"partial|{m}|{r.seed}")
             if smooth > 1:
-                _, raw_mat = _curve_matrix(data.group(env, m), common=False, value=value)
+                seeds = {r.seed for r in runs}
+                _, raw_mat = _curve_matrix([r for r in data.group(env, m) if r.seed in seeds],
+                                           common=False, value=value)
                 raw_mean = np.nanmean(raw_mat, axis=0) if raw_mat.size else raw_mat
                 ax.plot(grid, raw_mean, color=st["color"], lw=0.6, alpha=0.3, zorder=1,
                         gid=f"raw|{m}")
@@ -196,6 +208,7 @@ def learning_curves_figure(data: _Data,
                                          every), gid=f"mean|{m}")  # fmt: skip
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
+            partials.setdefault(m, []).append(len(partial))
             rc = (refcurves or {}).get((env, m))
             if rc is None or not len(rc):
                 continue
@@ -231,12 +244,15 @@ def learning_curves_figure(data: _Data,
         ax.set_xlabel("policy-phase env steps")
         ax.set_ylabel(_value_label(data, env, normalized))
         _steps_axis(ax)
-    entries = {f"{labels[m]} ({_n_label(counts[m])})": handles[m] for m in data.methods
-               if m in handles}
+    entries = {f"{labels[m]} ({_n_label(counts[m])}"
+               + (f", +{max(partials[m])} partial" if max(partials[m]) else "") + ")": handles[m]
+               for m in data.methods if m in handles}
     entries.update(ref)
     few = any(min(c) < MIN_BAND_SEEDS for c in counts.values())
+    dotted = any(max(p) for p in partials.values())
     fig.suptitle("Learning curves: seed mean, 95% bootstrap CI of the mean"
                  + ("; thin lines = seeds where n < 3" if few else "")
+                 + ("; dotted = partial runs (not in the mean)" if dotted else "")
                  + f"\n{_smooth_note(smooth)}", fontsize=8.5)
     fig.tight_layout()
     _shared_legend(fig, entries, spare, title="method (seeds)")
