@@ -252,8 +252,8 @@ def learning_curves_figure(data: _Data,
     dotted = any(max(p) for p in partials.values())
     fig.suptitle("Learning curves: seed mean, 95% bootstrap CI of the mean"
                  + ("; thin lines = seeds where n < 3" if few else "")
-                 + ("; dotted = partial runs (not in the mean)" if dotted else "")
-                 + f"\n{_smooth_note(smooth)}", fontsize=8.5)
+                 + f"\n{_smooth_note(smooth)}"
+                 + ("; dotted = partial runs (not in the mean)" if dotted else ""), fontsize=8.5)
     fig.tight_layout()
     _shared_legend(fig, entries, spare, title="method (seeds)")
     return fig
