@@ -1,7 +1,7 @@
 """Every file soar writes goes through here: a temp file in the same folder, flushed to disk, then
 renamed over the target, so a reader (the progress display, `soar status`, a report made while a
 sweep runs) never sees half a file and a killed writer leaves at most a `.tmp` (which
-`runs.clean_temp_files` removes). Files get the mode the user's umask gives (mkstemp's 0o600
+`data.results.clean_temp_files` removes). Files get the mode the user's umask gives (mkstemp's 0o600
 would hide results from collaborators).
 """
 

@@ -12,7 +12,7 @@ Where the other values live, each declared once:
 
 Resolution order (fixed, `soar show RUN_DIR` prints the result): dataclass defaults, this table,
 the method's `per_env` values, then the command line (`--critics`, `--clip`, `--set`). A key no
-config has is an error naming the nearest valid one (`runs.check_preset`, tested for every entry).
+config has is an error naming the nearest valid one (`runs.resolve.check_preset`, tested for every entry).
 
 Python rather than YAML: values keep their types (tuples, ints, floats) without a parser or a
 schema, a reader finds each value with one grep, and the whole table fits one screen.
