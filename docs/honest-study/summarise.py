@@ -30,12 +30,7 @@ def planned_runs() -> list[dict]:
     out = subprocess.run([sys.executable, "-m", "soar_cli.app", "run", "--study", str(STUDY),
                           "--dry-run", "--json"], capture_output=True, text=True, check=True,
                          cwd=STUDY.parents[1])
-    runs, text, at = [], out.stdout, 0
-    while text[at:].strip():  # one JSON object per part of the study
-        obj, end = json.JSONDecoder().raw_decode(text[at:].lstrip())
-        at = len(text) - len(text[at:].lstrip()) + end
-        runs += obj["runs"]
-    return runs
+    return json.loads(out.stdout)["runs"]  # one document: every part's runs together
 
 
 def config_label(cfg: dict) -> str:
