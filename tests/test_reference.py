@@ -154,8 +154,57 @@ def test_two_configurations_of_one_seed_stay_two_named_lines(tmp_path):
     s = build_report([tmp_path / "res"], tmp_path / "rep", normalize="expert", n_boot=20,
                      expert_dir=tmp_path)
     final = pd.read_csv(s.tables["final_scores"])
-    assert sorted(final["method"]) == ["ml-irl {loop.rollouts=10}", "ml-irl {loop.rollouts=5}"]
+    assert sorted(final["method"]) == ["ml-irl {rollouts=10}", "ml-irl {rollouts=5}"]
     assert any("kept as separate lines, differing in loop.rollouts" in w for w in s.warnings)
     md = s.report_md.read_text()
     assert "fewer than 3 seeds" in md
 
+
+
+def _study_run(root, name, algo, run_id, level, config, seed=0):
+    """One run folder as `soar run` writes it: ML-IRL(+soar) with the given config.json."""
+    d = root / name
+    d.mkdir(parents=True)
+    soar = algo.endswith("+soar")
+    pd.DataFrame({"env": "Hopper-v5", "algo": algo, "base_algo": "ml-irl", "soar": soar,
+                  "critics": 4 if soar else 1, "clip": 50.0 if soar else 0.0, "experts": 16,
+                  "critic_reward": "learned", "seed": seed, "run_id": run_id,
+                  "step": [5000, 10000], "det_return": [level, level + 1]}).to_parquet(
+        d / "curve.parquet")
+    (d / "config.json").write_text(json.dumps({"algo": algo, "soar": soar, "seed": seed,
+                                               "sac": {"critics": 4 if soar else 1,
+                                                       "sigma": 50 if soar else 0.0},
+                                               **config}))
+    (d / "status.json").write_text(json.dumps({"state": "done"}))
+
+
+def test_remedy_lines_stay_apart_and_soar_pairs_with_its_own_configuration(tmp_path):
+    """The honest study's folder: ML-IRL from before the remedies existed (its config.json lacks
+    their fields), three remedies of ML-IRL alone at another budget, and ML-IRL+SOAR. Each
+    remedy is its own line named by what it turns on; +soar pairs with the plain ML-IRL only; the
+    paper's curve is matched to the plain methods only."""
+    res = tmp_path / "res"
+    _study_run(res, "base", "ml-irl", "b0", 100.0, {"steps": 10000})
+    for k, field in enumerate(({"loop": {"absorbing": True}},
+                               {"method": {"reward_center": True}},
+                               {"method": {"reward_zero_init": True}})):
+        off = {"loop": {"absorbing": False}, "method": {"reward_center": False,
+                                                        "reward_zero_init": False}}
+        cfg = {"steps": 5000, "loop": {**off["loop"], **field.get("loop", {})},
+               "method": {**off["method"], **field.get("method", {})}}
+        _study_run(res, f"remedy{k}", "ml-irl", f"m{k}", 200.0 + k, cfg)
+    _study_run(res, "soar", "ml-irl+soar", "s0", 300.0,
+               {"steps": 10000, "loop": {"absorbing": False},
+                "method": {"reward_center": False, "reward_zero_init": False}})
+    ref_table(tmp_path / "ref.parquet", steps=range(0, 10_000, 5000))
+    s = build_report([res], tmp_path / "rep", normalize="expert", n_boot=20,
+                     expert_dir=tmp_path, reference=tmp_path / "ref.parquet")
+    final = pd.read_csv(s.tables["final_scores"])
+    assert sorted(final["method"]) == [
+        "ml-irl {absorbing=True, steps=5000}", "ml-irl {reward_center=True, steps=5000}",
+        "ml-irl {reward_zero_init=True, steps=5000}", "ml-irl {steps=10000}",
+        "ml-irl+soar {steps=10000}"]
+    poi = pd.read_csv(s.tables["probability_of_improvement"])
+    assert set(poi["baseline"]) == {"ml-irl {steps=10000}"}
+    vs = pd.read_csv(s.tables["vs_reference"])
+    assert vs["ours_mean"].tolist() == [101.0]  # the plain ML-IRL alone (at its last step)

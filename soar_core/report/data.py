@@ -300,9 +300,10 @@ def _prepare(
             "algo": str(first["algo"]),
             "base": str(first["base_algo"]),
             "soar": bool(first["soar"]),
-            # values of the non-SOAR axes, so that X+soar (experts=1) pairs with X (experts=1)
+            # values of the non-SOAR axes and the configuration (`variant`, named without the
+            # SOAR switch), so that X+soar (experts=1) pairs with X (experts=1) of its config
             "match": {
-                c: set(g[c].dropna().tolist()) for c in PAIR_AXES if c in g.columns
+                c: set(g[c].dropna().tolist()) for c in (*PAIR_AXES, "variant") if c in g.columns
             },
         }
     bases = sorted({i["base"] for i in info.values()}, key=_base_order)

@@ -36,6 +36,8 @@ CONFIG_AXES = (("critics", "L"), ("clip", "σ"), ("optimism", "opt"), ("trajecto
 NUMERIC_AXES = ("critics", "clip", "experts")
 PAIR_AXES = ("optimism", "trajectory", "experts", "critic_reward", "precision",
              "ensemble")  # X+soar / X agree
+# What the +soar switch sets (runs.resolve): not a difference of configuration between X and X+soar.
+SOAR_FIELDS = frozenset({"algo", "soar", "sac.critics", "sac.sigma"})
 ENV_REWARD_TAG = " [env-reward critics]"  # the paper-code mode, named in every label that has it
 
 # ----------------------------------------------------------------------------- loading
@@ -191,46 +193,81 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def _config_fields(flat: dict[str, Any]) -> dict[str, Any]:
     """A configuration's identity: its config.json less the seed and what is not part of a run
     id (the device, when checkpoints are taken), old spellings read as today's names."""
-    from soar_core.config import CHECKPOINT_FIELDS, RENAMED
+    from soar_core.config import CHECKPOINT_FIELDS, ID_NEUTRAL, RENAMED
 
     old_names = {old: new for new, old in RENAMED.items()}
     ignored = {"seed", "device", *(f"loop.{k}" for k in CHECKPOINT_FIELDS)}
     same = {old_names.get(k, k): v for k, v in flat.items()}
-    return {k: v for k, v in same.items() if k not in ignored}
+    # a field added later with a neutral value: a config written before it ran at that value
+    return {**ID_NEUTRAL, **{k: v for k, v in same.items() if k not in ignored}}
+
+
+def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[str, str]:
+    """Run id -> what sets its configuration apart: the fields that differ between the
+    configurations, those at their neutral (off) value left out, so a remedy's line says
+    `absorbing=True, steps=150000` and its baseline's `steps=300000`. Where leaving them out
+    would give two configurations one tag, every differing field is named."""
+    from soar_core.config import ID_NEUTRAL
+
+    def tag(f: dict[str, Any], keys: list[str]) -> str:
+        leaves = [k.rsplit(".", 1)[-1] for k in keys]
+        short = len(set(leaves)) == len(leaves)  # section prefixes only where a leaf repeats
+        return ", ".join(f"{leaf if short else k}={f[k]}" for k, leaf in zip(keys, leaves, strict=True))
+
+    tags = {i: tag(f, [k for k in differ if k not in ID_NEUTRAL or f[k] != ID_NEUTRAL[k]])
+            for i, f in fields.items()}
+    configs = {json.dumps({k: f[k] for k in differ}, default=str) for f in fields.values()}
+    if len(set(tags.values())) < len(configs):
+        tags = {i: tag(f, differ) for i, f in fields.items()}
+    return {i: t or "config.json" for i, t in tags.items()}
 
 
 def _keep_run_ids_apart(df: pd.DataFrame, group: list[str], configs: dict[str, dict[str, Any]],
                         warnings: list[str]) -> pd.DataFrame:
     """Runs of different configurations (the run id less the seed: another budget, another
-    hyperparameter) for one env/algo/axes are different lines, never one merged curve: each
-    configuration gets a `variant` naming what differs between the configurations (from the
-    runs' config.json), the same for all its seeds. Fields only some configs record (a field
-    added later) tell nothing apart. Runs without a config.json are told apart only where one
-    seed has several run ids."""
+    hyperparameter) for one env/base method/axes are different lines, never one merged curve:
+    each configuration gets a `variant` naming what differs between the configurations (from the
+    runs' config.json), the same for all its seeds. X and X+soar are compared without the SOAR
+    switch's own fields (`SOAR_FIELDS`), so a configuration of X+soar and the X it boosts get the
+    same variant and pair up (a remedy run on X alone is named, and is nobody's baseline). A
+    field added later is read at its neutral value where it has one; other fields only some
+    configs record tell nothing apart. Runs without a config.json are told apart only where one
+    seed of one algo has several run ids."""
+    from soar_core.config import ID_NEUTRAL
+
+    paper = {k: v for k, v in ID_NEUTRAL.items() if k != "expert_data"}  # off: the paper's way
     df = df.copy()
     df["variant"] = ""
+    df["departs"] = ""  # the fields in which a run leaves the paper's way (no reference curve)
     named: set[str] = set()
     split_rows = 0
     for _, g in df.groupby(group, dropna=False):
         g_ids = g["run_id"].astype(str)
-        fields = {i: _config_fields(configs[i]) for i in g_ids.unique() if configs.get(i)}
+        fields = {i: {k: v for k, v in _config_fields(configs[i]).items()
+                      if k not in SOAR_FIELDS} for i in g_ids.unique() if configs.get(i)}
+        for i, f in fields.items():
+            df.loc[g.index[g_ids == i], "departs"] = ", ".join(k for k, v in paper.items()
+                                                                if f[k] != v)
         common = set.intersection(*(set(f) for f in fields.values())) if fields else set()
         key = {i: json.dumps({k: f[k] for k in sorted(common)}, default=str)
                for i, f in fields.items()}
-        unknown = sorted(set(g_ids.unique()) - set(key))
-        per_seed = g.groupby("seed")["run_id"].nunique().max() > 1
-        if len(set(key.values())) + bool(unknown) <= 1 and not (unknown and per_seed):
+        split = set(g["algo"]) if len(set(key.values())) > 1 else set()
+        for algo, ga in g.groupby("algo"):  # runs without a config.json: apart within their algo
+            ids = set(ga["run_id"].astype(str))
+            unknown = ids - set(key)
+            if unknown and (len(ids) > len(unknown)
+                            or ga.groupby("seed")["run_id"].nunique().max() > 1):
+                split.add(algo)
+        if not split:
             continue
         differ = sorted(k for k in common
                         if len({json.dumps(f[k], default=str) for f in fields.values()}) > 1)
         named.update(differ[:3])
-        for i in g_ids.unique():
-            if i in key:
-                tag = ", ".join(f"{k}={fields[i][k]}" for k in differ[:2]) or "config.json"
-            else:
-                tag = f"run {i}"
-            df.loc[g.index[g_ids == i], "variant"] = tag
-        split_rows += len(g)
+        tags = _variant_tags(fields, differ)
+        chosen = g["algo"].isin(split)
+        for i in g_ids[chosen].unique():
+            df.loc[g.index[g_ids == i], "variant"] = tags.get(i, f"run {i}")
+        split_rows += int(chosen.sum())
     if not split_rows:
         return df
     what = ", ".join(sorted(named)) or "fields not recorded in the rows (see their config.json)"
@@ -287,7 +324,8 @@ def _clean(df: pd.DataFrame, warnings: list[str],
         )
         df = df[~dup]
     if "run_id" in df.columns:
-        df = _keep_run_ids_apart(df, ["env", "algo", *axes], configs or {}, warnings)
+        pair_axes = [c for c in axes if c in PAIR_AXES]  # L and sigma: the +soar side's own
+        df = _keep_run_ids_apart(df, ["env", "base_algo", *pair_axes], configs or {}, warnings)
     return df.sort_values(["env", "algo", "seed", "step"], kind="stable").reset_index(drop=True)
 
 

@@ -43,11 +43,14 @@ def paper_only_frame(ref: pd.DataFrame, envs: list[str] | None, algos: list[str]
 
 
 def reference_curves(data: _Data, ref: pd.DataFrame) -> dict[tuple[str, str], pd.DataFrame]:
-    """(env, method) -> the matching reference curve (step, mean, std, n) on soar's axis."""
+    """(env, method) -> the matching reference curve (step, mean, std, n) on soar's axis; none
+    for a method that leaves the paper's way (a remedy, another ensemble: `departs`)."""
     out = {}
     df = data.df
     for (env, method), g in df.groupby(["env", "method"], sort=False):
         first = g.iloc[0]
+        if str(first.get("departs", "") or ""):
+            continue
         rows = reference.matching(
             ref, env, str(first["base_algo"]), bool(first["soar"]),
             float(first.get("critics", np.nan)), float(first.get("clip", np.nan)),
