@@ -247,9 +247,9 @@ def test_cli_smooth_option(tmp_path, monkeypatch) -> None:
     windows = []
     real = rf.learning_curves_figure
 
-    def spy(data, refcurves=None, smooth=0, normalized=False):
+    def spy(data, refcurves=None, smooth=0, normalized=False, ref_name="paper"):
         windows.append(smooth)
-        return real(data, refcurves, smooth, normalized)
+        return real(data, refcurves, smooth, normalized, ref_name)
 
     monkeypatch.setattr(rf, "learning_curves_figure", spy)
     pd.concat([rows("Hopper-v5", "ml-irl", s, noisy(s)) for s in range(3)]).to_csv(
@@ -347,3 +347,36 @@ def test_average_only_over_methods_on_every_env() -> None:
     assert note and "gail" in note[0].replace("\n", " ")
     assert notes and "gail" in notes[0]
     assert "Ant-v5, Hopper-v5" in fig.axes[0].get_title()
+
+
+def test_a_remedy_variant_does_not_take_its_methods_colour_or_a_dotted_line() -> None:
+    """The honest study's figure: ML-IRL at two budgets, ML-IRL another way at the larger one
+    (here another ensemble, whose label sorts first) and ML-IRL+SOAR at the larger one. The
+    paper-way ML-IRL lines come first (the shorter one takes the base colour), ML-IRL+SOAR takes
+    the hue of the ML-IRL it pairs with, the other way a hue of its own; no mean line is dotted
+    (dotted: partial runs and references)."""
+    frames, configs = [], {}
+    for seed in range(3):
+        for algo, rid, cfg in (("ml-irl", f"b{seed}", {"steps": 300_000}),
+                               ("ml-irl", f"c{seed}", {"steps": 100_000}),
+                               ("ml-irl", f"a{seed}", {"steps": 300_000, "sac.ensemble": "dropout"}),
+                               ("ml-irl+soar", f"s{seed}", {"steps": 300_000, "sac.critics": 4})):
+            frames.append(rows("Hopper-v5", algo, seed, noisy(seed), run_id=rid))
+            configs[rid] = {"algo": algo, "seed": seed, **cfg}
+    warnings: list[str] = []
+    df = _clean(pd.concat(frames, ignore_index=True), warnings, configs)
+    data = _prepare(df, {"Hopper-v5": SCORES["Hopper-v5"]}, {"Hopper-v5": "test"}, "d4rl",
+                    warnings)
+    means = lines_by(rf.learning_curves_figure(data, smooth=0), "mean")
+    short, plain, other, soar = ("ml-irl {steps=100000}", "ml-irl {steps=300000}",
+                                 "ml-irl {ensemble=dropout, steps=300000}",
+                                 "ml-irl+soar {steps=300000}")
+    assert set(means) == {short, plain, other, soar}, set(means)
+    assert hex_of(means[short]) == rf.PALETTE[0].lower()
+    hue = {m: colorsys.rgb_to_hls(*matplotlib.colors.to_rgb(hex_of(ln)))[0]
+           for m, ln in means.items()}
+    assert abs(hue[soar] - hue[plain]) < 0.02 < abs(hue[soar] - hue[short])
+    assert min(abs(hue[other] - hue[m]) for m in (short, plain)) > 0.02
+    for m, ln in means.items():
+        _, seq = ln._unscaled_dash_pattern
+        assert seq is None or max(seq[::2]) > 2, (m, seq)

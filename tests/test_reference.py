@@ -95,7 +95,36 @@ def test_report_overlays_the_reference_and_writes_vs_reference(tmp_path):
     assert by.loc[("env", 100_000), "ours_n"] == 3
     md = s.report_md.read_text()
     assert "Against the reference" in md and "ml-irl (learned-reward critics)" in md
+    assert f"Against the reference (reference table {tmp_path / 'ref.parquet'})" in md
+    assert "paper" not in md.split("## Against the reference")[1]  # a user's table, not ours
     assert (tmp_path / "rep" / "figures" / "learning_curves.png").exists()
+
+
+def test_the_papers_curves_are_named_as_env_reward_runs(tmp_path):
+    """Beside soar's learned-reward lines, the paper's grey curves say what they are."""
+    from soar_core.report import figures
+
+    seen = {}
+    real = figures.learning_curves_figure
+
+    def spy(*args, **kwargs):
+        fig = real(*args, **kwargs)
+        seen["legend"] = [t.get_text() for ax in fig.axes for leg in [ax.get_legend()] if leg
+                          for t in leg.get_texts()] + [t.get_text() for leg in fig.legends
+                                                       for t in leg.get_texts()]
+        return fig
+
+    ours(tmp_path / "far.csv", 3000.0, algo="ml-irl", critic_reward="learned")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(figures, "learning_curves_figure", spy)
+    try:
+        s = build_report([tmp_path / "far.csv"], tmp_path / "rep", normalize="expert",
+                         reference="paper", n_boot=20, expert_dir=tmp_path)
+    finally:
+        mp.undo()
+    assert any(t.startswith("paper [env-reward critics]: ml-irl") for t in seen["legend"])
+    assert "Against the reference (paper (public code, env-reward critics))" in \
+        s.report_md.read_text()
 
 
 def test_reference_alone_gives_its_own_figures_and_sample_efficiency(tmp_path):

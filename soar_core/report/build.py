@@ -45,8 +45,8 @@ from soar_core.report.data import _prepare
 from soar_core.report.figures import draw_figures, figure_captions
 from soar_core.report.load import NORMALIZATIONS, _clean, _resolve_scores, load_results, load_scores
 from soar_core.report.markdown import _fmt_cell, _missing_notes, _write_empty, _write_report_md
-from soar_core.report.reference import LABEL as REFERENCE_LABEL
-from soar_core.report.reference import load_reference
+from soar_core.report.reference import label as reference_label
+from soar_core.report.reference import legend_name, load_reference
 from soar_core.report.style import _fmt_steps as _fmt_steps  # re-exported (tests use it
 from soar_core.report.tables import (
     FINAL_COLUMNS,
@@ -195,7 +195,8 @@ def build_report(
         vs_lines = sentences(vs) or ["No run here has a matching reference configuration."]
     normalized = normalize is not None
     figures = draw_figures(data, final, poi, abl, out / "figures", n_boot, seed, warnings,
-                           refcurves, smooth=smooth, normalized=normalized)
+                           refcurves, smooth=smooth, normalized=normalized,
+                           ref_name=legend_name(reference) if reference is not None else "")
 
     load_warnings = list(warnings)
     notes = _missing_notes(data, se, th)
@@ -211,7 +212,7 @@ def build_report(
     )
     if vs_lines:
         text = summary.report_md.read_text() + (
-            f"\n## Against the reference ({REFERENCE_LABEL})\n\nThe grey lines in the learning "
+            f"\n## Against the reference ({reference_label(reference)})\n\nThe grey lines in the learning "
             f"curves are the matching reference runs (mean +- std over their seeds), shifted onto "
             f"soar's step axis; `tables/vs_reference.csv` compares them every 50k steps.\n\n"
             + "\n".join(f"- {line}" for line in vs_lines) + "\n")

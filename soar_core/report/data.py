@@ -300,6 +300,7 @@ def _prepare(
             "algo": str(first["algo"]),
             "base": str(first["base_algo"]),
             "soar": bool(first["soar"]),
+            "departs": bool(str(first.get("departs", "") or "")),  # a remedy, another ensemble
             # values of the non-SOAR axes and the configuration (`variant`, named without the
             # SOAR switch), so that X+soar (experts=1) pairs with X (experts=1) of its config
             "match": {
@@ -324,7 +325,8 @@ def _prepare(
     methods = sorted(
         info,
         key=lambda m: (
-            _base_order(info[m]["base"]), info[m]["soar"], info[m]["algo"], config_key(m), m
+            _base_order(info[m]["base"]), info[m]["soar"], info[m]["algo"], info[m]["departs"],
+            config_key(m), m
         ),
     )
     return _Data(df, runs, runs_table, norms, scores, sources, methods, info, bases, mode, notes)

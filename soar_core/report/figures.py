@@ -148,7 +148,8 @@ def _smooth_note(k: int, faint: bool = True) -> str:
 
 def learning_curves_figure(data: _Data,
                            refcurves: dict[tuple[str, str], pd.DataFrame] | None = None,
-                           smooth: int = 0, normalized: bool = False) -> Figure | None:
+                           smooth: int = 0, normalized: bool = False,
+                           ref_name: str = "paper") -> Figure | None:
     """(a) one panel per env: seed mean of the (smoothed) deterministic return with a 95%
     bootstrap band, or thin seed lines below 3 seeds; the raw mean faint behind when smoothed;
     with ``refcurves`` the paper's curve of the same configuration, one grey per method."""
@@ -218,9 +219,9 @@ def learning_curves_figure(data: _Data,
                 continue  # variants of one method share the paper's curve: drawn once
             drawn_ref.add(key)
             algo = str(data.info[m]["algo"])
-            name = f"paper: {algo}"
+            name = f"{ref_name}: {algo}"
             if name in lines and lines[name] != key:
-                name = f"paper: {labels[m]}"
+                name = f"{ref_name}: {labels[m]}"
             lines[name] = key
             grey = greys.setdefault(name, PAPER_GREYS[len(greys) % len(PAPER_GREYS)])
             x = rc["step"].to_numpy(float)
@@ -601,6 +602,7 @@ def draw_figures(
     refcurves: dict[tuple[str, str], pd.DataFrame] | None = None,
     smooth: int | None = None,
     normalized: bool = False,
+    ref_name: str = "paper",
 ) -> dict[str, list[Path]]:
     """Draw every figure the results allow into ``fig_dir``; report.md key -> saved paths.
     ``smooth``: evaluations per moving-average window (None: the default for the curves'
@@ -613,7 +615,7 @@ def draw_figures(
     figures: dict[str, list[Path]] = {}
     with matplotlib.rc_context(RC):
         figures["learning_curves"] = save(
-            learning_curves_figure(data, refcurves, k, normalized), "learning_curves")
+            learning_curves_figure(data, refcurves, k, normalized, ref_name), "learning_curves")
         figures["average_normalized"] = save(
             average_figure(data, n_boot, seed, k, warnings), "average_normalized")
         figures["final_iqm"] = save(iqm_figure(data, final), "final_iqm")

@@ -205,8 +205,9 @@ def _config_fields(flat: dict[str, Any]) -> dict[str, Any]:
 def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[str, str]:
     """Run id -> what sets its configuration apart: the fields that differ between the
     configurations, those at their neutral (off) value left out, so a remedy's line says
-    `absorbing=True, steps=150000` and its baseline's `steps=300000`. Where leaving them out
-    would give two configurations one tag, every differing field is named."""
+    `absorbing=True, steps=150000` and its baseline's `steps=300000` (`absorbing=False` where
+    nothing else differs). Where leaving them out would give two configurations one tag, every
+    differing field is named."""
     from soar_core.config import ID_NEUTRAL
 
     def tag(f: dict[str, Any], keys: list[str]) -> str:
@@ -214,8 +215,8 @@ def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[
         short = len(set(leaves)) == len(leaves)  # section prefixes only where a leaf repeats
         return ", ".join(f"{leaf if short else k}={f[k]}" for k, leaf in zip(keys, leaves, strict=True))
 
-    tags = {i: tag(f, [k for k in differ if k not in ID_NEUTRAL or f[k] != ID_NEUTRAL[k]])
-            for i, f in fields.items()}
+    tags = {i: tag(f, [k for k in differ if k not in ID_NEUTRAL or f[k] != ID_NEUTRAL[k]]
+                   or differ) for i, f in fields.items()}  # all at neutral: say so
     configs = {json.dumps({k: f[k] for k in differ}, default=str) for f in fields.values()}
     if len(set(tags.values())) < len(configs):
         tags = {i: tag(f, differ) for i, f in fields.items()}

@@ -23,6 +23,17 @@ PAPER_DIR = Path(__file__).resolve().parent / "paper_curves"
 PAPER_TABLE = PAPER_DIR / "paper_curves.parquet"
 STEP_SHIFT = 5000  # the paper's step p is soar's step p + 5000
 LABEL = "paper (public code, env-reward critics)"
+LEGEND = "paper [env-reward critics]"  # its curves' legend prefix: soar's tag for that mode
+
+
+def label(which: str | Path) -> str:
+    """What report.md calls the reference: the paper's runs, or the table given."""
+    return LABEL if str(which) == "paper" else f"reference table {which}"
+
+
+def legend_name(which: str | Path) -> str:
+    """The reference curves' legend prefix (`paper [env-reward critics]: ml-irl`)."""
+    return LEGEND if str(which) == "paper" else "reference"
 COLUMNS = ("env", "algo", "base_algo", "soar", "critics", "clip", "experts", "seed", "step",
            "det_return")
 # The paper's experts (deterministic return over 64 episodes, algorithms.md section 5), the

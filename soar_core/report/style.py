@@ -29,7 +29,8 @@ MIN_BAND_SEEDS = 3  # below this a band means little: seeds are drawn one by one
 PALETTE = (
     "#0072B2", "#E69F00", "#009E73", "#D55E00", "#56B4E9", "#CC79A7", "#F0E442", "#000000",
 )  # fmt: skip
-PLAIN_STYLES = ("-", (0, (1, 1.2)), (0, (4, 1.5, 1, 1.5, 1, 1.5)), (0, (6, 2)))
+# no dotted pattern: dotted lines are partial runs, the expert and the random policy
+PLAIN_STYLES = ("-", (0, (10, 1.5)), (0, (4, 1.5, 1, 1.5, 1, 1.5)), (0, (6, 2)))
 SOAR_STYLES = ("--", "-.", (0, (1, 1.5, 4, 1.5)), (0, (8, 2, 2, 2)))
 PLAIN_MARKERS = ("o", "^", "v", "P")
 SOAR_MARKERS = ("s", "D", "X", "*")
@@ -105,17 +106,21 @@ def _sibling(color: str, k: int) -> tuple[float, float, float]:
 def _styles(data: _Data) -> dict[str, dict[str, Any]]:
     """Per method: colour (hue per base; X+soar darker), line style and marker.
 
-    The k-th variant of X (methods of one base and soar flag, in ``data.methods`` order) gets a
-    sibling hue, the k-th marker and the k-th dash; X+soar's k-th variant is X's k-th colour
-    darker, so ``X [env]`` and ``X+soar [env]`` read as a pair.
+    The k-th variant of X (methods of one base and soar flag, in ``data.methods`` order: those
+    that keep the paper's way first) gets a sibling hue, the k-th marker and the k-th dash; an
+    X+soar variant takes the colour of the X it pairs with (``data.pairs``), darker, so ``X
+    [env]`` and ``X+soar [env]`` read as a pair even where X has more variants (remedies).
     """
     out = {}
     seen: dict[tuple[str, bool], int] = {}
+    hue_of: dict[str, int] = {}
+    partner = dict(data.pairs())  # X+soar -> its X (plain methods come first in data.methods)
     for m in data.methods:
         base, soar = data.info[m]["base"], bool(data.info[m]["soar"])
         k = seen.get((base, soar), 0)
         seen[(base, soar)] = k + 1
-        color = _sibling(PALETTE[data.bases.index(base) % len(PALETTE)], k)
+        hue_of[m] = hue_of.get(partner.get(m, ""), k)
+        color = _sibling(PALETTE[data.bases.index(base) % len(PALETTE)], hue_of[m])
         if soar:
             out[m] = {"color": _darker(color), "linestyle": SOAR_STYLES[k % len(SOAR_STYLES)],
                       "marker": SOAR_MARKERS[k % len(SOAR_MARKERS)], "variant": k}
