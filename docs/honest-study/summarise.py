@@ -7,18 +7,28 @@ For each configuration (run id less the seed) and seed: the deterministic return
 done run (mean over the last 10% of evaluations, as `soar report` computes it) and the run's
 state with the step it reached; then n of N runs done, N the runs the study file plans (`soar run
 --study studies/honest-study.yaml --dry-run --json`; a planned run not started yet is listed as
-"planned"). Numbers are read, never typed.
+"planned"). Then two summaries the verdict reads:
+- part b's remedies against the baseline at 150k: each configuration's score at 150k (the mean of
+  its last 10% of evaluations up to 150k, as `soar report` computes a final score) over the
+  seeds both have; the baseline is part a's `ml-irl` (its first 150k are those of a 150k run);
+- for each X+soar against X with done seeds: the difference of final means, its Welch 95%
+  interval, and the seeds per method a two-sided test (alpha 0.05, power 0.8) would need to tell
+  a difference that large from none at the spread these seeds show.
+Numbers are read, never typed.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import statistics
 import subprocess
 import sys
 from pathlib import Path
 
 import pandas as pd
+
+from soar_core.report.stats import t_quantile_975
 
 CHECKPOINTS = (50_000, 100_000, 150_000, 200_000, 250_000, 300_000)
 STUDY = Path(__file__).resolve().parents[2] / "studies" / "honest-study.yaml"
@@ -40,8 +50,72 @@ def config_label(cfg: dict) -> str:
     return cfg["algo"] + (" + " + " + ".join(on) if on else "")
 
 
+def score_upto(curve: pd.DataFrame, step: int) -> float:
+    """The final score of the curve cut at `step` (mean of its last ceil(10%) evaluations); NaN
+    where the curve has not reached `step`."""
+    cut = curve[curve["step"] <= step]["det_return"].dropna()
+    if cut.empty or curve["step"].max() < step:
+        return math.nan
+    return float(cut.iloc[-max(1, math.ceil(0.1 * len(cut))):].mean())
+
+
+def remedies_at(curves: dict[tuple[str, int], pd.DataFrame], step: int = 150_000) -> list[str]:
+    """Part b's table: each remedy and the baseline at `step`, on the remedy runs' seeds."""
+    remedy = sorted({c for c, _ in curves if c.startswith("ml-irl + ")})
+    seeds = sorted({s for c, s in curves if c in remedy})
+    if not remedy:
+        return []
+    out = [f"\n**Part b at {step // 1000}k** (score at {step // 1000}k = mean of the last 10% of "
+           f"evaluations up to it; baseline: part a's `ml-irl`, same seeds)\n",
+           "| config | " + " | ".join(f"seed {s}" for s in seeds) + " | mean |", "|---|"
+           + "---|" * (len(seeds) + 1)]
+    for c in ["ml-irl", *remedy]:
+        vals = [score_upto(curves[(c, s)], step) if (c, s) in curves else math.nan
+                for s in seeds]
+        done = [v for v in vals if not math.isnan(v)]
+        mean = f"{sum(done) / len(done):.0f} ({len(done)} seeds)" if done else ""
+        out.append(f"| {c} | " + " | ".join("" if math.isnan(v) else f"{v:.0f}" for v in vals)
+                   + f" | {mean} |")
+    return out
+
+
+def seeds_needed(a: list[float], b: list[float]) -> list[str]:
+    """Difference of means b - a, its Welch 95% interval, and the seeds per arm a two-sided
+    two-sample test (alpha 0.05, power 0.8, normal approximation) needs for a difference of
+    that size at the pooled spread."""
+    na, nb = len(a), len(b)
+    ma, mb = sum(a) / na, sum(b) / nb
+    va = sum((x - ma) ** 2 for x in a) / (na - 1)
+    vb = sum((x - mb) ** 2 for x in b) / (nb - 1)
+    se = math.sqrt(va / na + vb / nb)
+    dof = se ** 4 / ((va / na) ** 2 / (na - 1) + (vb / nb) ** 2 / (nb - 1))
+    half = float(t_quantile_975(int(dof))) * se  # dof rounded down: the wider interval
+    pooled = ((na - 1) * va + (nb - 1) * vb) / (na + nb - 2)
+    z = statistics.NormalDist().inv_cdf(0.975) + statistics.NormalDist().inv_cdf(0.8)
+    d = mb - ma
+    n = math.ceil(2 * z ** 2 * pooled / d ** 2) if d else math.inf
+    return [f"difference {d:+.0f} (Welch 95% CI {d - half:+.0f} to {d + half:+.0f}; seed sd "
+            f"{math.sqrt(va):.0f} and {math.sqrt(vb):.0f}); a difference this large needs about "
+            f"{n} seeds per method to be told from none (alpha 0.05, power 0.8)"]
+
+
+def comparisons(finals: dict[str, list[float]]) -> list[str]:
+    """X+soar against X, for each pair with at least two done seeds on each side."""
+    out = []
+    for m in sorted(finals):
+        base = m.replace("+soar", "")
+        if m.endswith("+soar") and base in finals and min(len(finals[m]), len(finals[base])) > 1:
+            a, b = finals[base], finals[m]
+            out.append(f"- `{m}` ({len(b)} seeds, mean {sum(b) / len(b):.0f}) against `{base}` "
+                       f"({len(a)} seeds, mean {sum(a) / len(a):.0f}), final scores: "
+                       + seeds_needed(a, b)[0])
+    return ["\n**X+soar against X, final scores of done runs**\n", *out] if out else []
+
+
 def main(root: Path) -> None:
     rows = []
+    curves: dict[tuple[str, int], pd.DataFrame] = {}
+    finals: dict[str, list[float]] = {}
     plan = planned_runs()
     for run in plan:  # planned, not started: no folder with a curve yet
         if not (root / Path(run["run_dir"]).name / "curve.parquet").exists():
@@ -59,6 +133,7 @@ def main(root: Path) -> None:
         row = {"config": config_label(cfg), "steps": cfg["steps"], "seed": cfg["seed"],
                "state": state, "reached": last}
         if curve is not None and not curve.empty:
+            curves[(row["config"], int(cfg["seed"]))] = curve
             by_step = curve.set_index("step")["det_return"]
             for s in CHECKPOINTS:
                 row[f"{s // 1000}k"] = by_step.get(s, math.nan)
@@ -66,6 +141,7 @@ def main(root: Path) -> None:
             row["best"] = float(curve["det_return"].max())
             if state == "done":  # a partial run has no final score
                 row["final"] = float(curve["det_return"].iloc[-max(1, math.ceil(0.1 * n)):].mean())
+                finals.setdefault(row["config"], []).append(row["final"])
         rows.append(row)
     df = pd.DataFrame(rows)
     counts = df["state"].value_counts()
@@ -90,6 +166,8 @@ def main(root: Path) -> None:
             else:
                 cells.append(str(v))
         print("| " + " | ".join(cells) + " |")
+    for line in remedies_at(curves) + comparisons(finals):
+        print(line)
 
 
 if __name__ == "__main__":
