@@ -368,9 +368,9 @@ def test_a_remedy_variant_does_not_take_its_methods_colour_or_a_dotted_line() ->
     data = _prepare(df, {"Hopper-v5": SCORES["Hopper-v5"]}, {"Hopper-v5": "test"}, "d4rl",
                     warnings)
     means = lines_by(rf.learning_curves_figure(data, smooth=0), "mean")
-    short, plain, other, soar = ("ml-irl {steps=100000}", "ml-irl {steps=300000}",
-                                 "ml-irl {ensemble=dropout, steps=300000}",
-                                 "ml-irl+soar {steps=300000}")
+    short, plain, other, soar = ("ml-irl {steps=100k}", "ml-irl {steps=300k}",
+                                 "ml-irl {ensemble=dropout, steps=300k}",
+                                 "ml-irl+soar {steps=300k}")
     assert set(means) == {short, plain, other, soar}, set(means)
     assert hex_of(means[short]) == rf.PALETTE[0].lower()
     hue = {m: colorsys.rgb_to_hls(*matplotlib.colors.to_rgb(hex_of(ln)))[0]

@@ -231,9 +231,9 @@ def test_remedy_lines_stay_apart_and_soar_pairs_with_its_own_configuration(tmp_p
     final = pd.read_csv(s.tables["final_scores"])
     assert sorted(final["method"]) == [
         "ml-irl {absorbing=True, steps=5000}", "ml-irl {reward_center=True, steps=5000}",
-        "ml-irl {reward_zero_init=True, steps=5000}", "ml-irl {steps=10000}",
-        "ml-irl+soar {steps=10000}"]
+        "ml-irl {reward_zero_init=True, steps=5000}", "ml-irl {steps=10k}",
+        "ml-irl+soar {steps=10k}"]
     poi = pd.read_csv(s.tables["probability_of_improvement"])
-    assert set(poi["baseline"]) == {"ml-irl {steps=10000}"}
+    assert set(poi["baseline"]) == {"ml-irl {steps=10k}"}
     vs = pd.read_csv(s.tables["vs_reference"])
     assert vs["ours_mean"].tolist() == [101.0]  # the plain ML-IRL alone (at its last step)

@@ -68,7 +68,7 @@ def test_1_seeds_of_one_configuration_stay_one_group(tmp_path):
                      expert_dir=tmp_path)
     final = pd.read_csv(s.tables["final_scores"])
     seeds = dict(zip(final["method"], final["n_seeds"], strict=True))
-    assert seeds == {"ml-irl {steps=10000}": 3, "ml-irl {steps=20000}": 1}, seeds
+    assert seeds == {"ml-irl {steps=10k}": 3, "ml-irl {steps=20k}": 1}, seeds
     assert not any("missing seed" in w and "10000" in w for w in s.warnings), s.warnings
 
 

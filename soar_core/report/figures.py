@@ -316,7 +316,7 @@ def average_figure(data: _Data, n_boot: int, seed: int, smooth: int = 0,
         every = max(1, grid.size // 6)
         (line,) = ax.plot(grid, mean, color=st["color"], ls=st["linestyle"], lw=1.5,
                           marker=st["marker"], ms=3.5, markevery=every, gid=f"mean|{m}")
-        entries[f"{labels[m]} ({n} runs)"] = line
+        entries[f"{labels[m]} ({n} run{'s' if n != 1 else ''})"] = line
     entries["expert"] = ax.axhline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlabel("policy-phase env steps")
     ax.set_ylabel(f"mean {data.mode}-normalised return")
@@ -406,7 +406,8 @@ def profile_figure(data: _Data, n_boot: int, seed: int) -> Figure | None:
                           gid=f"mean|{m}")  # fmt: skip
         if sum(t.size for t in ts) >= MIN_BAND_SEEDS:  # a band from 2 runs means nothing
             ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
-        entries[f"{labels[m]} ({sum(t.size for t in ts)} runs)"] = line
+        n = sum(t.size for t in ts)
+        entries[f"{labels[m]} ({n} run{'s' if n != 1 else ''})"] = line
     if taus[0] <= 1.0 <= taus[-1]:
         entries["expert"] = ax.axvline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlim(taus[0], taus[-1])

@@ -205,15 +205,21 @@ def _config_fields(flat: dict[str, Any]) -> dict[str, Any]:
 def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[str, str]:
     """Run id -> what sets its configuration apart: the fields that differ between the
     configurations, those at their neutral (off) value left out, so a remedy's line says
-    `absorbing=True, steps=150000` and its baseline's `steps=300000` (`absorbing=False` where
+    `absorbing=True, steps=150k` and its baseline's `steps=300k` (`absorbing=False` where
     nothing else differs). Where leaving them out would give two configurations one tag, every
     differing field is named."""
     from soar_core.config import ID_NEUTRAL
 
+    def value(v: Any) -> str:  # budgets as a paper writes them: 300k, 1.5M
+        if isinstance(v, int) and not isinstance(v, bool) and v >= 10_000 and v % 1000 == 0:
+            return f"{v / 1e6:g}M" if v % 100_000 == 0 and v >= 1_000_000 else f"{v // 1000}k"
+        return str(v)
+
     def tag(f: dict[str, Any], keys: list[str]) -> str:
         leaves = [k.rsplit(".", 1)[-1] for k in keys]
         short = len(set(leaves)) == len(leaves)  # section prefixes only where a leaf repeats
-        return ", ".join(f"{leaf if short else k}={f[k]}" for k, leaf in zip(keys, leaves, strict=True))
+        return ", ".join(f"{leaf if short else k}={value(f[k])}"
+                         for k, leaf in zip(keys, leaves, strict=True))
 
     tags = {i: tag(f, [k for k in differ if k not in ID_NEUTRAL or f[k] != ID_NEUTRAL[k]]
                    or differ) for i, f in fields.items()}  # all at neutral: say so
