@@ -24,16 +24,6 @@ PAPER_TABLE = PAPER_DIR / "paper_curves.parquet"
 STEP_SHIFT = 5000  # the paper's step p is soar's step p + 5000
 LABEL = "paper (public code, env-reward critics)"
 LEGEND = "paper [env-reward critics]"  # its curves' legend prefix: soar's tag for that mode
-
-
-def label(which: str | Path) -> str:
-    """What report.md calls the reference: the paper's runs, or the table given."""
-    return LABEL if str(which) == "paper" else f"reference table {which}"
-
-
-def legend_name(which: str | Path) -> str:
-    """The reference curves' legend prefix (`paper [env-reward critics]: ml-irl`)."""
-    return LEGEND if str(which) == "paper" else "reference"
 COLUMNS = ("env", "algo", "base_algo", "soar", "critics", "clip", "experts", "seed", "step",
            "det_return")
 # The paper's experts (deterministic return over 64 episodes, algorithms.md section 5), the
@@ -48,6 +38,16 @@ MAIN_GRID_CLIP = {("ml-irl", "Hopper-v5"): 50, ("ml-irl", "Walker2d-v5"): 0.5,
                   ("ml-irl", "HalfCheetah-v5"): 500, ("csil", "Hopper-v5"): 5,
                   ("csil", "Walker2d-v5"): 0.5, ("csil", "Ant-v5"): 10,
                   ("csil", "Humanoid-v5"): 0.1}
+
+
+def label(which: str | Path) -> str:
+    """What report.md calls the reference: the paper's runs, or the table given."""
+    return LABEL if str(which) == "paper" else f"reference table {which}"
+
+
+def legend_name(which: str | Path) -> str:
+    """The reference curves' legend prefix (`paper [env-reward critics]: ml-irl`)."""
+    return LEGEND if str(which) == "paper" else "reference"
 
 
 def reference_info() -> list[dict]:
