@@ -13,7 +13,8 @@ state with the step it reached; then n of N runs done, N the runs the study file
   seeds both have; the baseline is part a's `ml-irl` (its first 150k are those of a 150k run);
 - for each X+soar against X with done seeds: the difference of final means, its Welch 95%
   interval, and the seeds per method a two-sided test (alpha 0.05, power 0.8) would need to tell
-  a difference that large from none at the spread these seeds show.
+  a difference that large from none at the spread these seeds show;
+- for each +soar run, its critic ensemble's Q scale and spread against the clip sigma.
 Numbers are read, never typed.
 """
 
@@ -112,9 +113,32 @@ def comparisons(finals: dict[str, list[float]]) -> list[str]:
     return ["\n**X+soar against X, final scores of done runs**\n", *out] if out else []
 
 
+def ensembles(runs: list[tuple[dict, pd.DataFrame]]) -> list[str]:
+    """For each +soar run: its ensemble's Q scale and spread (the curve's per-iteration q_mean and
+    q_std: the std over the L pairs of each pair's min Q at the actor's actions, averaged over the
+    actor's minibatch, then over the iteration's updates) against its clip sigma: how often the
+    optimistic bonus kappa * min(std, sigma) sat at its cap."""
+    rows = [(c, d) for c, d in runs if c["sac"]["critics"] > 1 and "q_std" in d]
+    if not rows:
+        return []
+    out = ["\n**Critic ensembles of the +soar runs** (per iteration: q_mean, and q_std = the std "
+           "over the L pairs of each pair's min Q at the actor's actions, averaged over the "
+           "minibatch and the iteration's updates; sigma = the clip)\n",
+           "| config | seed | sigma | median q_mean | median q_std | max q_std (at) | iterations "
+           "with q_std > sigma |", "|---|---|---|---|---|---|---|"]
+    for c, d in sorted(rows, key=lambda r: (config_label(r[0]), r[0]["seed"])):
+        sigma = float(c["sac"].get("sigma", c["sac"].get("clip", math.nan)))
+        at = int(d.loc[d["q_std"].idxmax(), "step"])
+        out.append(f"| {config_label(c)} | {c['seed']} | {sigma:g} | {d['q_mean'].median():.1f} "
+                   f"| {d['q_std'].median():.1f} | {d['q_std'].max():.0f} ({at // 1000}k) | "
+                   f"{int((d['q_std'] > sigma).sum())} of {len(d)} |")
+    return out
+
+
 def main(root: Path) -> None:
     rows = []
     curves: dict[tuple[str, int], pd.DataFrame] = {}
+    loaded: list[tuple[dict, pd.DataFrame]] = []
     finals: dict[str, list[float]] = {}
     plan = planned_runs()
     for run in plan:  # planned, not started: no folder with a curve yet
@@ -134,6 +158,7 @@ def main(root: Path) -> None:
                "state": state, "reached": last}
         if curve is not None and not curve.empty:
             curves[(row["config"], int(cfg["seed"]))] = curve
+            loaded.append((cfg, curve))
             by_step = curve.set_index("step")["det_return"]
             for s in CHECKPOINTS:
                 row[f"{s // 1000}k"] = by_step.get(s, math.nan)
@@ -166,7 +191,7 @@ def main(root: Path) -> None:
             else:
                 cells.append(str(v))
         print("| " + " | ".join(cells) + " |")
-    for line in remedies_at(curves) + comparisons(finals):
+    for line in remedies_at(curves) + comparisons(finals) + ensembles(loaded):
         print(line)
 
 
