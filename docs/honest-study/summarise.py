@@ -12,8 +12,9 @@ state with the step it reached; then n of N runs done, N the runs the study file
   its last 10% of evaluations up to 150k, as `soar report` computes a final score) over the
   seeds both have; the baseline is part a's `ml-irl` (its first 150k are those of a 150k run);
 - for each X+soar against X with done seeds: the difference of final means, its Welch 95%
-  interval, and the seeds per method a two-sided test (alpha 0.05, power 0.8) would need to tell
-  a difference that large from none at the spread these seeds show;
+  interval, and at the spread these seeds show (a two-sided test, alpha 0.05, power 0.8) the
+  smallest difference these seeds would see and the seeds per method a difference that large,
+  or one of 10% of the expert's return, would need;
 - for each +soar run, its critic ensemble's Q scale and spread against the clip sigma.
 Numbers are read, never typed.
 """
@@ -80,10 +81,11 @@ def remedies_at(curves: dict[tuple[str, int], pd.DataFrame], step: int = 150_000
     return out
 
 
-def seeds_needed(a: list[float], b: list[float]) -> list[str]:
-    """Difference of means b - a, its Welch 95% interval, and the seeds per arm a two-sided
-    two-sample test (alpha 0.05, power 0.8, normal approximation) needs for a difference of
-    that size at the pooled spread."""
+def seeds_needed(a: list[float], b: list[float], expert: float) -> list[str]:
+    """Difference of means b - a, its Welch 95% interval, and, for a two-sided two-sample test
+    (alpha 0.05, power 0.8, normal approximation) at the pooled spread: the seeds per arm it
+    needs for a difference of that size and for one of 10% of the expert's return, and the
+    smallest difference it would see with these seeds."""
     na, nb = len(a), len(b)
     ma, mb = sum(a) / na, sum(b) / nb
     va = sum((x - ma) ** 2 for x in a) / (na - 1)
@@ -95,12 +97,16 @@ def seeds_needed(a: list[float], b: list[float]) -> list[str]:
     z = statistics.NormalDist().inv_cdf(0.975) + statistics.NormalDist().inv_cdf(0.8)
     d = mb - ma
     n = math.ceil(2 * z ** 2 * pooled / d ** 2) if d else math.inf
+    n10 = math.ceil(2 * z ** 2 * pooled / (0.1 * expert) ** 2)
+    seen = z * math.sqrt(pooled * (1 / na + 1 / nb))
     return [f"difference {d:+.0f} (Welch 95% CI {d - half:+.0f} to {d + half:+.0f}; seed sd "
-            f"{math.sqrt(va):.0f} and {math.sqrt(vb):.0f}); a difference this large needs about "
-            f"{n} seeds per method to be told from none (alpha 0.05, power 0.8)"]
+            f"{math.sqrt(va):.0f} and {math.sqrt(vb):.0f}). At this spread (alpha 0.05, power "
+            f"0.8) these seeds would see a difference of about {seen:.0f} "
+            f"({seen / expert:.0%} of the expert's {expert:.0f}); a difference as large as this "
+            f"one needs about {n} seeds per method, one of 10% of the expert's return about {n10}"]
 
 
-def comparisons(finals: dict[str, list[float]]) -> list[str]:
+def comparisons(finals: dict[str, list[float]], expert: float) -> list[str]:
     """X+soar against X, for each pair with at least two done seeds on each side."""
     out = []
     for m in sorted(finals):
@@ -109,7 +115,7 @@ def comparisons(finals: dict[str, list[float]]) -> list[str]:
             a, b = finals[base], finals[m]
             out.append(f"- `{m}` ({len(b)} seeds, mean {sum(b) / len(b):.0f}) against `{base}` "
                        f"({len(a)} seeds, mean {sum(a) / len(a):.0f}), final scores: "
-                       + seeds_needed(a, b)[0])
+                       + seeds_needed(a, b, expert)[0])
     return ["\n**X+soar against X, final scores of done runs**\n", *out] if out else []
 
 
@@ -139,6 +145,7 @@ def main(root: Path) -> None:
     rows = []
     curves: dict[tuple[str, int], pd.DataFrame] = {}
     loaded: list[tuple[dict, pd.DataFrame]] = []
+    expert = math.nan  # the expert's return, from the runs' provenance.json (one expert here)
     finals: dict[str, list[float]] = {}
     plan = planned_runs()
     for run in plan:  # planned, not started: no folder with a curve yet
@@ -158,6 +165,7 @@ def main(root: Path) -> None:
                "state": state, "reached": last}
         if curve is not None and not curve.empty:
             curves[(row["config"], int(cfg["seed"]))] = curve
+            expert = json.loads((d / "provenance.json").read_text())["expert_data"]["expert_return"]
             loaded.append((cfg, curve))
             by_step = curve.set_index("step")["det_return"]
             for s in CHECKPOINTS:
@@ -191,7 +199,7 @@ def main(root: Path) -> None:
             else:
                 cells.append(str(v))
         print("| " + " | ".join(cells) + " |")
-    for line in remedies_at(curves) + comparisons(finals) + ensembles(loaded):
+    for line in remedies_at(curves) + comparisons(finals, expert) + ensembles(loaded):
         print(line)
 
 
