@@ -14,7 +14,8 @@ state with the step it reached; then n of N runs done, N the runs the study file
 - for each X+soar against X with done seeds: the difference of final means, its Welch 95%
   interval, and at the spread these seeds show (a two-sided test, alpha 0.05, power 0.8) the
   smallest difference these seeds would see and the seeds per method a difference that large,
-  or one of 10% of the expert's return, would need;
+  or one of 10% of the expert's return, would need; and the same paired by seed (a seed fixes
+  both methods' initial reward net, so outcomes may go together);
 - for each +soar run, its critic ensemble's Q scale and spread against the clip sigma.
 Numbers are read, never typed.
 """
@@ -106,16 +107,38 @@ def seeds_needed(a: list[float], b: list[float], expert: float) -> list[str]:
             f"one needs about {n} seeds per method, one of 10% of the expert's return about {n10}"]
 
 
-def comparisons(finals: dict[str, list[float]], expert: float) -> list[str]:
+def paired(a: dict[int, float], b: dict[int, float], expert: float) -> str:
+    """The same comparison seed by seed (a seed fixes the reward net's and the actor's initial
+    weights and the env seeds in both methods): the mean of the per-seed differences b - a, its
+    t 95% interval, and the seeds a paired test (alpha 0.05, power 0.8) needs for a difference of
+    10% of the expert's return at the spread of the differences."""
+    seeds = sorted(set(a) & set(b))
+    diffs = [b[s] - a[s] for s in seeds]
+    n = len(diffs)
+    mean = sum(diffs) / n
+    sd = math.sqrt(sum((x - mean) ** 2 for x in diffs) / (n - 1))
+    half = float(t_quantile_975(n - 1)) * sd / math.sqrt(n)
+    z = statistics.NormalDist().inv_cdf(0.975) + statistics.NormalDist().inv_cdf(0.8)
+    n10 = math.ceil((z * sd / (0.1 * expert)) ** 2)
+    each = ", ".join(f"seed {s} {d:+.0f}" for s, d in zip(seeds, diffs, strict=True))
+    return (f"paired by seed ({each}): "
+            f"mean {mean:+.0f} (95% CI {mean - half:+.0f} to {mean + half:+.0f}, sd {sd:.0f}); "
+            f"a paired test would need about {n10} seeds for a difference of 10% of the expert's "
+            "return")
+
+
+def comparisons(finals: dict[str, dict[int, float]], expert: float) -> list[str]:
     """X+soar against X, for each pair with at least two done seeds on each side."""
     out = []
     for m in sorted(finals):
         base = m.replace("+soar", "")
         if m.endswith("+soar") and base in finals and min(len(finals[m]), len(finals[base])) > 1:
-            a, b = finals[base], finals[m]
+            a, b = list(finals[base].values()), list(finals[m].values())
             out.append(f"- `{m}` ({len(b)} seeds, mean {sum(b) / len(b):.0f}) against `{base}` "
                        f"({len(a)} seeds, mean {sum(a) / len(a):.0f}), final scores: "
                        + seeds_needed(a, b, expert)[0])
+            if len(set(finals[m]) & set(finals[base])) > 1:
+                out.append("  - " + paired(finals[base], finals[m], expert))
     return ["\n**X+soar against X, final scores of done runs**\n", *out] if out else []
 
 
@@ -146,7 +169,7 @@ def main(root: Path) -> None:
     curves: dict[tuple[str, int], pd.DataFrame] = {}
     loaded: list[tuple[dict, pd.DataFrame]] = []
     expert = math.nan  # the expert's return, from the runs' provenance.json (one expert here)
-    finals: dict[str, list[float]] = {}
+    finals: dict[str, dict[int, float]] = {}
     plan = planned_runs()
     for run in plan:  # planned, not started: no folder with a curve yet
         if not (root / Path(run["run_dir"]).name / "curve.parquet").exists():
@@ -174,7 +197,7 @@ def main(root: Path) -> None:
             row["best"] = float(curve["det_return"].max())
             if state == "done":  # a partial run has no final score
                 row["final"] = float(curve["det_return"].iloc[-max(1, math.ceil(0.1 * n)):].mean())
-                finals.setdefault(row["config"], []).append(row["final"])
+                finals.setdefault(row["config"], {})[int(cfg["seed"])] = row["final"]
         rows.append(row)
     df = pd.DataFrame(rows)
     counts = df["state"].value_counts()
