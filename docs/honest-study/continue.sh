@@ -4,7 +4,7 @@
 # (a detached git worktree at HEAD: edits to the working tree never reach a run that starts
 # later, and each run's provenance.json still names the commit it ran). Finished runs are
 # skipped and unfinished ones resume from their committed checkpoints. Progress: tail -f $LOG.
-#   docs/honest-study/continue.sh [--part a,...]        (then docs/honest-study/commit.sh)
+#   docs/honest-study/continue.sh [--part a,...]   (then docs/honest-study/stop.sh and commit.sh)
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
 code="${SOAR_STUDY_CODE:-/tmp/soar-honest-study-code}"
