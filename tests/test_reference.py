@@ -222,8 +222,8 @@ def test_remedy_lines_stay_apart_and_soar_pairs_with_its_own_configuration(tmp_p
         cfg = {"steps": 5000, "loop": {**off["loop"], **field.get("loop", {})},
                "method": {**off["method"], **field.get("method", {})}}
         _study_run(res, f"remedy{k}", "ml-irl", f"m{k}", 200.0 + k, cfg)
-    _study_run(res, "soar", "ml-irl+soar", "s0", 300.0,
-               {"steps": 10000, "loop": {"absorbing": False},
+    _study_run(res, "soar", "ml-irl+soar", "s0", 300.0,  # expert_data: recorded since (not "")
+               {"steps": 10000, "expert_data": "d3394b73f710", "loop": {"absorbing": False},
                 "method": {"reward_center": False, "reward_zero_init": False}})
     ref_table(tmp_path / "ref.parquet", steps=range(0, 10_000, 5000))
     s = build_report([res], tmp_path / "rep", normalize="expert", n_boot=20,

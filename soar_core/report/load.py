@@ -193,13 +193,21 @@ def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def _config_fields(flat: dict[str, Any]) -> dict[str, Any]:
     """A configuration's identity: its config.json less the seed and what is not part of a run
     id (the device, when checkpoints are taken), old spellings read as today's names."""
-    from soar_core.config import CHECKPOINT_FIELDS, ID_NEUTRAL, RENAMED
+    from soar_core.config import CHECKPOINT_FIELDS, RENAMED
 
     old_names = {old: new for new, old in RENAMED.items()}
     ignored = {"seed", "device", *(f"loop.{k}" for k in CHECKPOINT_FIELDS)}
     same = {old_names.get(k, k): v for k, v in flat.items()}
     # a field added later with a neutral value: a config written before it ran at that value
-    return {**ID_NEUTRAL, **{k: v for k, v in same.items() if k not in ignored}}
+    # (not expert_data: its neutral "" means "no expert", which an older imitation run had)
+    return {**_paper_way(), **{k: v for k, v in same.items() if k not in ignored}}
+
+
+def _paper_way() -> dict[str, Any]:
+    """The neutral fields that switch a behaviour off (the paper's way): all but expert_data."""
+    from soar_core.config import ID_NEUTRAL
+
+    return {k: v for k, v in ID_NEUTRAL.items() if k != "expert_data"}
 
 
 def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[str, str]:
@@ -240,9 +248,7 @@ def _keep_run_ids_apart(df: pd.DataFrame, group: list[str], configs: dict[str, d
     field added later is read at its neutral value where it has one; other fields only some
     configs record tell nothing apart. Runs without a config.json are told apart only where one
     seed of one algo has several run ids."""
-    from soar_core.config import ID_NEUTRAL
-
-    paper = {k: v for k, v in ID_NEUTRAL.items() if k != "expert_data"}  # off: the paper's way
+    paper = _paper_way()
     df = df.copy()
     df["variant"] = ""
     df["departs"] = ""  # the fields in which a run leaves the paper's way (no reference curve)
