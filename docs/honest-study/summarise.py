@@ -62,23 +62,25 @@ def score_upto(curve: pd.DataFrame, step: int) -> float:
     return float(cut.iloc[-max(1, math.ceil(0.1 * len(cut))):].mean())
 
 
-def remedies_at(curves: dict[tuple[str, int], pd.DataFrame], step: int = 150_000) -> list[str]:
-    """Part b's table: each remedy and the baseline at `step`, on the remedy runs' seeds."""
-    remedy = sorted({c for c, _ in curves if c.startswith("ml-irl + ")})
-    seeds = sorted({s for c, s in curves if c in remedy})
+def remedies_at(curves: dict[tuple[str, int, int], pd.DataFrame], step: int = 150_000,
+                baseline: tuple[str, int] = ("ml-irl", 300_000)) -> list[str]:
+    """Part b's table: each remedy's `step`-step runs and the baseline cut at `step`, on the
+    remedy runs' seeds (keys: config, budget, seed)."""
+    remedy = sorted({(c, b) for c, b, _ in curves if c.startswith("ml-irl + ") and b == step})
+    seeds = sorted({s for c, b, s in curves if (c, b) in remedy})
     if not remedy:
         return []
     out = [f"\n**Part b at {step // 1000}k** (score at {step // 1000}k = mean of the last 10% of "
            f"evaluations up to it; baseline: part a's `ml-irl`, same seeds)\n",
            "| config | " + " | ".join(f"seed {s}" for s in seeds) + " | mean |", "|---|"
            + "---|" * (len(seeds) + 1)]
-    for c in ["ml-irl", *remedy]:
-        vals = [score_upto(curves[(c, s)], step) if (c, s) in curves else math.nan
+    for c, b in [baseline, *remedy]:
+        vals = [score_upto(curves[(c, b, s)], step) if (c, b, s) in curves else math.nan
                 for s in seeds]
         done = [v for v in vals if not math.isnan(v)]
         mean = f"{sum(done) / len(done):.0f} ({len(done)} seeds)" if done else ""
-        out.append(f"| {c} | " + " | ".join("" if math.isnan(v) else f"{v:.0f}" for v in vals)
-                   + f" | {mean} |")
+        out.append(f"| {c} ({b // 1000}k run) | "
+                   + " | ".join("" if math.isnan(v) else f"{v:.0f}" for v in vals) + f" | {mean} |")
     return out
 
 
@@ -132,7 +134,7 @@ def comparisons(finals: dict[str, dict[int, float]], expert: float) -> list[str]
     out = []
     for m in sorted(finals):
         base = m.replace("+soar", "")
-        if m.endswith("+soar") and base in finals and min(len(finals[m]), len(finals[base])) > 1:
+        if "+soar" in m and base in finals and min(len(finals[m]), len(finals[base])) > 1:
             a, b = list(finals[base].values()), list(finals[m].values())
             out.append(f"- `{m}` ({len(b)} seeds, mean {sum(b) / len(b):.0f}) against `{base}` "
                        f"({len(a)} seeds, mean {sum(a) / len(a):.0f}), final scores: "
@@ -166,10 +168,10 @@ def ensembles(runs: list[tuple[dict, pd.DataFrame]]) -> list[str]:
 
 def main(root: Path) -> None:
     rows = []
-    curves: dict[tuple[str, int], pd.DataFrame] = {}
+    curves: dict[tuple[str, int, int], pd.DataFrame] = {}  # (config, budget, seed)
     loaded: list[tuple[dict, pd.DataFrame]] = []
     expert = math.nan  # the expert's return, from the runs' provenance.json (one expert here)
-    finals: dict[str, dict[int, float]] = {}
+    finals: dict[str, dict[int, float]] = {}  # "config @ budget" -> seed -> final score
     plan = planned_runs()
     for run in plan:  # planned, not started: no folder with a curve yet
         if not (root / Path(run["run_dir"]).name / "curve.parquet").exists():
@@ -187,17 +189,17 @@ def main(root: Path) -> None:
         row = {"config": config_label(cfg), "steps": cfg["steps"], "seed": cfg["seed"],
                "state": state, "reached": last}
         if curve is not None and not curve.empty:
-            curves[(row["config"], int(cfg["seed"]))] = curve
+            curves[(row["config"], int(cfg["steps"]), int(cfg["seed"]))] = curve
             expert = json.loads((d / "provenance.json").read_text())["expert_data"]["expert_return"]
             loaded.append((cfg, curve))
             by_step = curve.set_index("step")["det_return"]
             for s in CHECKPOINTS:
                 row[f"{s // 1000}k"] = by_step.get(s, math.nan)
-            n = len(curve)
             row["best"] = float(curve["det_return"].max())
             if state == "done":  # a partial run has no final score
-                row["final"] = float(curve["det_return"].iloc[-max(1, math.ceil(0.1 * n)):].mean())
-                finals.setdefault(row["config"], {})[int(cfg["seed"])] = row["final"]
+                row["final"] = score_upto(curve, last)
+                at = f"{row['config']} @ {int(cfg['steps']) // 1000}k"  # a budget, a comparison
+                finals.setdefault(at, {})[int(cfg["seed"])] = row["final"]
         rows.append(row)
     df = pd.DataFrame(rows)
     counts = df["state"].value_counts()

@@ -210,6 +210,15 @@ def _paper_way() -> dict[str, Any]:
     return {k: v for k, v in ID_NEUTRAL.items() if k != "expert_data"}
 
 
+def fmt_steps(x: float) -> str:
+    """A step count as a paper writes it: 250k, 1.5M (axis ticks and variant tags alike)."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    if abs(x) >= 1e3:
+        return f"{x / 1e3:g}k"
+    return f"{x:g}"
+
+
 def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[str, str]:
     """Run id -> what sets its configuration apart: the fields that differ between the
     configurations, those at their neutral (off) value left out, so a remedy's line says
@@ -220,7 +229,7 @@ def _variant_tags(fields: dict[str, dict[str, Any]], differ: list[str]) -> dict[
 
     def value(v: Any) -> str:  # budgets as a paper writes them: 300k, 1.5M
         if isinstance(v, int) and not isinstance(v, bool) and v >= 10_000 and v % 1000 == 0:
-            return f"{v / 1e6:g}M" if v % 100_000 == 0 and v >= 1_000_000 else f"{v // 1000}k"
+            return fmt_steps(v)
         return str(v)
 
     def tag(f: dict[str, Any], keys: list[str]) -> str:

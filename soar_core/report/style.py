@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from soar_core.files import atomic_path
 from soar_core.report.data import _Data, _fmt_num
-from soar_core.report.load import CONFIG_AXES
+from soar_core.report.load import CONFIG_AXES, fmt_steps
 
 FIGURE_BOOT = 1000  # bootstrap replicates for figure bands (tables use n_boot)
 MIN_BAND_SEEDS = 3  # below this a band means little: seeds are drawn one by one instead
@@ -77,11 +77,7 @@ def _new_figure(width: float, height: float) -> Figure:
 
 def _fmt_steps(x: float, _pos: Any = None) -> str:
     """Axis ticks as 250k / 1.5M, readable at paper size (no 1e5 offset text)."""
-    if abs(x) >= 1e6:
-        return f"{x / 1e6:g}M"
-    if abs(x) >= 1e3:
-        return f"{x / 1e3:g}k"
-    return f"{x:g}"
+    return fmt_steps(x)
 
 
 # ----------------------------------------------------------------------------- styling
