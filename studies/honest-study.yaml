@@ -35,6 +35,15 @@ parts:
     seeds: 2
     steps: 150000
     set: {method.reward_zero_init: [true]}
+  b-best:
+    description: >
+      The best remedy by the pre-registered rule (the highest mean score at 150k over the two
+      seeds; none beat the baseline by more than noise, so the highest runs: reward centring,
+      1028 against 1026) on ML-IRL and ML-IRL+SOAR, 3 seeds, 300k steps, as part a.
+    algos: [ml-irl, ml-irl+soar]
+    seeds: 3
+    steps: 300000
+    set: {method.reward_center: [true]}
   c:
     description: >
       CSIL against CSIL+SOAR (L = 4, its Hopper sigma), 3 seeds, 300k steps, as compute allows
