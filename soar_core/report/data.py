@@ -126,6 +126,7 @@ class _Run:
     n_evals: int
     n_nan: int
     complete: bool = True
+    provisional: bool = False  # counted complete only because its group has no finished run
     state: str | None = None
     budget: float | None = None
     problem: str | None = None  # a run folder's: why it is not done ("" = done); None: a table
@@ -221,7 +222,7 @@ def _mark_complete(runs: dict[tuple[str, str, int], _Run]) -> list[str]:
             provisional = [r for r in rs if r.problem is None  # damaged "done" runs stay out
                            or r.state not in ("done", "unknown", None)]
             for r in provisional:
-                r.complete = by_length(r)
+                r.complete = r.provisional = by_length(r)
             if provisional:
                 notes.append(
                     f"{env} / {method}: no finished run yet; its scores use the runs that "

@@ -167,6 +167,7 @@ def learning_curves_figure(data: _Data,
     greys: dict[str, str] = {}
     lines: dict[str, Any] = {}
     partials: dict[str, list[int]] = {}
+    unfinished: dict[str, list[bool]] = {}  # per panel: no seed finished, the mean is partial
     for ax, env in zip(axes, envs, strict=True):
         norm = data.norms[env] if normalized else None
         drawn_ref: set[tuple] = set()
@@ -210,6 +211,7 @@ def learning_curves_figure(data: _Data,
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
             partials.setdefault(m, []).append(len(partial))
+            unfinished.setdefault(m, []).append(not done or any(r.provisional for r in runs))
             rc = (refcurves or {}).get((env, m))
             if rc is None or not len(rc):
                 continue
@@ -245,7 +247,12 @@ def learning_curves_figure(data: _Data,
         ax.set_xlabel("policy-phase env steps")
         ax.set_ylabel(_value_label(data, env, normalized))
         _steps_axis(ax)
-    entries = {f"{labels[m]} ({_n_label(counts[m])}"
+    def mean_of(m: str) -> str:  # a mean over partial runs says so: it is no final curve
+        if all(unfinished[m]):
+            return ", all partial"
+        return ", all partial in some envs" if any(unfinished[m]) else ""
+
+    entries = {f"{labels[m]} ({_n_label(counts[m])}{mean_of(m)}"
                + (f", +{max(partials[m])} partial" if max(partials[m]) else "") + ")": handles[m]
                for m in data.methods if m in handles}
     entries.update(ref)
