@@ -210,8 +210,8 @@ def test_a_run_shorter_than_the_window_is_drawn_beside_long_ones() -> None:
 def test_partial_runs_are_drawn_dotted_beside_the_mean_of_the_complete_ones() -> None:
     """The seed mean and band are over the complete seeds only (a mean over a changing set of
     seeds jumps where a partial one ends); a partial seed is a dotted line of its own, named in
-    the legend and the title. With no complete seed, all are in the mean, and the legend says
-    that the mean is of partial runs."""
+    the legend and the title. With no complete seed, all are in the mean, and the legend calls
+    that mean provisional (the report's word for scores of unfinished runs)."""
     frames = [rows("Hopper-v5", "ml-irl", s, noisy(s)) for s in range(3)]
     frames.append(rows("Hopper-v5", "ml-irl", 3, np.full(8, 5000.0), steps=STEPS[:8]))
     data = make_data(frames)
@@ -230,7 +230,7 @@ def test_partial_runs_are_drawn_dotted_beside_the_mean_of_the_complete_ones() ->
     fig = rf.learning_curves_figure(only_partial, smooth=0)
     assert "dotted" not in fig.get_suptitle()
     legend = [t.get_text() for t in fig.legends[0].get_texts()]  # a partial mean is said so
-    assert "ml-irl (n=1, all partial)" in legend and "ml-irl+soar (n=1)" in legend
+    assert "ml-irl (n=1 provisional)" in legend and "ml-irl+soar (n=1)" in legend
 
 
 def test_default_smoothing_depends_on_curve_length() -> None:

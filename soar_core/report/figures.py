@@ -167,7 +167,7 @@ def learning_curves_figure(data: _Data,
     greys: dict[str, str] = {}
     lines: dict[str, Any] = {}
     partials: dict[str, list[int]] = {}
-    unfinished: dict[str, list[bool]] = {}  # per panel: no seed finished, the mean is partial
+    unfinished: dict[str, list[bool]] = {}  # per panel: no seed finished, the mean is provisional
     for ax, env in zip(axes, envs, strict=True):
         norm = data.norms[env] if normalized else None
         drawn_ref: set[tuple] = set()
@@ -247,10 +247,10 @@ def learning_curves_figure(data: _Data,
         ax.set_xlabel("policy-phase env steps")
         ax.set_ylabel(_value_label(data, env, normalized))
         _steps_axis(ax)
-    def mean_of(m: str) -> str:  # a mean over partial runs says so: it is no final curve
+    def mean_of(m: str) -> str:  # a mean over unfinished runs says so (the report's word)
         if all(unfinished[m]):
-            return ", all partial"
-        return ", all partial in some envs" if any(unfinished[m]) else ""
+            return " provisional"
+        return ", provisional in some envs" if any(unfinished[m]) else ""
 
     entries = {f"{labels[m]} ({_n_label(counts[m])}{mean_of(m)}"
                + (f", +{max(partials[m])} partial" if max(partials[m]) else "") + ")": handles[m]
@@ -587,7 +587,9 @@ def figure_captions(data: _Data, smooth: int | None, normalized: bool) -> dict[s
         "learning_curves": (
             f"Deterministic return per env, {scale}: seed mean with a 95% bootstrap interval of "
             f"the mean (seeds resampled), {how}{faint}; methods with fewer than {MIN_BAND_SEEDS} "
-            "seeds are drawn seed by seed without a band. n = seeds in the legend; dotted lines "
+            "seeds are drawn seed by seed without a band. n = seeds in the legend ('provisional': "
+            "none of them has finished, the mean is over the longest unfinished runs; '+k "
+            "partial': k more runs drawn dotted, not in the mean); dotted horizontal lines "
             "are the expert and random scores; grey lines, where present, are the paper's curves "
             "(mean +- std of its seeds, same smoothing)."),
         "average_normalized": (
