@@ -412,6 +412,11 @@ def test_lengths_rule_for_tables_and_running_sweeps(tmp_path: Path) -> None:
     fs = s.final_scores.set_index(["env", "method"])
     assert fs.loc[("Hopper-v5", "csil"), "n_seeds"] == 2
     assert fs.loc[("Hopper-v5", "csil+soar"), "n_seeds"] == 2
+    # the running sweep's scores are marked provisional in report.md's table, the table's not
+    md = s.report_md.read_text()
+    for env in ("Hopper-v5", "all"):
+        assert f"| {env} | csil+soar | d4rl | 2 (provisional) |" in md
+        assert f"| {env} | csil | d4rl | 2 |" in md
     text = "\n".join(s.warnings)
     assert "Hopper-v5 / csil seed 2: partial run (last step 50,000 of 100,000)" in text
     assert "csil+soar: no finished run yet" in text

@@ -171,6 +171,14 @@ class _Data:
         vals = sel["final_raw" if raw else "final_score"].to_numpy(dtype=float)
         return vals[np.isfinite(vals)]
 
+    def provisional(self, env: str, method: str) -> bool:
+        """Whether env/method's final scores are provisional (env "all": in any env): none of
+        its runs has finished, so they are those of the longest unfinished runs
+        (`_mark_complete`)."""
+        t = self.runs_table
+        rows = (t["method"] == method) & ((t["env"] == env) | (env == "all"))
+        return bool(t.loc[rows, "provisional"].any())
+
     def pairs(self) -> list[tuple[str, str]]:
         """(X+soar method, X baseline method) for every SOAR method whose base is present."""
         out = []
@@ -286,6 +294,7 @@ def _prepare(
                 "first_step": r.steps[0] if r.steps.size else np.nan,
                 "last_step": r.steps[-1] if r.steps.size else np.nan,
                 "complete": r.complete,
+                "provisional": r.provisional,
                 "state": r.state,
                 "budget": r.budget,
                 "problem": r.problem or "",

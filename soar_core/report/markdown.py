@@ -55,6 +55,17 @@ def _md_table(df: pd.DataFrame, step_cols: Sequence[str] = ()) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _marked_final(final: pd.DataFrame, data: _Data) -> pd.DataFrame:
+    """The final-score table as report.md shows it: where none of a method's runs has finished,
+    its n_seeds reads "k (provisional)" (the CSV keeps the interface's columns; the warnings say
+    the same)."""
+    shown = final.astype({"n_seeds": object})
+    for i, r in final.iterrows():
+        if data.provisional(str(r["env"]), str(r["method"])):
+            shown.at[i, "n_seeds"] = f"{r['n_seeds']} (provisional)"
+    return shown
+
+
 def _missing_notes(data: _Data, se: pd.DataFrame, th: pd.DataFrame) -> list[str]:
     """Everything missing or partial, one line each (also returned as summary warnings)."""
     notes: list[str] = []
@@ -278,9 +289,11 @@ def _write_report_md(
         f"Per env and method: number of complete seeds, mean and IQM of the final score "
         f"(normalisation column: {mode}, or raw where an env has no scores) and the 95% "
         "bootstrap interval of the IQM; `all` rows aggregate over envs with scores "
-        "(stratified bootstrap; mean = mean of per-env means; tabular-hard excluded).",
+        "(stratified bootstrap; mean = mean of per-env means; tabular-hard excluded). "
+        "n_seeds 'k (provisional)': none of that method's runs has finished yet, so these are "
+        "the scores of the k runs that got furthest, not final scores.",
         "",
-        _md_table(tables["final_scores"]),
+        _md_table(_marked_final(tables["final_scores"], data)),
         "### Sample efficiency (`tables/sample_efficiency.csv`)",
         "",
         "Steps X+soar needs to reach the final seed-mean return of X (target, normalised; raw "
