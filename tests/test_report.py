@@ -417,6 +417,10 @@ def test_lengths_rule_for_tables_and_running_sweeps(tmp_path: Path) -> None:
     for env in ("Hopper-v5", "all"):
         assert f"| {env} | csil+soar | d4rl | 2 (provisional) |" in md
         assert f"| {env} | csil | d4rl | 2 |" in md
+        assert f"| {env} | csil+soar | csil | 2 (provisional) | 2 |" in md  # P(improvement)
+    se = next(ln for ln in md.splitlines() if ln.startswith("| Hopper-v5 | csil+soar | csil |"))
+    steps_method, steps_base = se.split(" | ")[5], se.split(" | ")[4]  # provisional, final
+    assert steps_method.endswith(" (provisional)") and "provisional" not in steps_base
     text = "\n".join(s.warnings)
     assert "Hopper-v5 / csil seed 2: partial run (last step 50,000 of 100,000)" in text
     assert "csil+soar: no finished run yet" in text

@@ -55,14 +55,20 @@ def _md_table(df: pd.DataFrame, step_cols: Sequence[str] = ()) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _marked_final(final: pd.DataFrame, data: _Data) -> pd.DataFrame:
-    """The final-score table as report.md shows it: where none of a method's runs has finished,
-    its n_seeds reads "k (provisional)" (the CSV keeps the interface's columns; the warnings say
-    the same)."""
-    shown = final.astype({"n_seeds": object})
-    for i, r in final.iterrows():
-        if data.provisional(str(r["env"]), str(r["method"])):
-            shown.at[i, "n_seeds"] = f"{r['n_seeds']} (provisional)"
+SE_MARKS = {"steps_method": "method", "steps_baseline": "baseline"}
+
+
+def _marked(table: pd.DataFrame, data: _Data, cells: dict[str, str],
+            steps: bool = False) -> pd.DataFrame:
+    """A table as report.md shows it: a cell (column -> the column naming its method) of a
+    method none of whose runs has finished reads "<value> (provisional)": those are the scores
+    of the runs that got furthest, not final ones (the CSV keeps the interface's columns; the
+    warnings say the same)."""
+    shown = table.astype({c: object for c in cells})
+    for i, r in table.iterrows():
+        for col, who in cells.items():
+            if data.provisional(str(r["env"]), str(r[who])):
+                shown.at[i, col] = f"{_fmt_cell(r[col], steps)} (provisional)"
     return shown
 
 
@@ -284,16 +290,18 @@ def _write_report_md(
     md += [
         "## Tables",
         "",
+        "A cell marked `(provisional)` belongs to a method none of whose runs has finished yet: "
+        "its numbers come from the runs that got furthest, not from final scores (the CSV "
+        "files hold the plain values).",
+        "",
         "### Final scores (`tables/final_scores.csv`)",
         "",
         f"Per env and method: number of complete seeds, mean and IQM of the final score "
         f"(normalisation column: {mode}, or raw where an env has no scores) and the 95% "
         "bootstrap interval of the IQM; `all` rows aggregate over envs with scores "
-        "(stratified bootstrap; mean = mean of per-env means; tabular-hard excluded). "
-        "n_seeds 'k (provisional)': none of that method's runs has finished yet, so these are "
-        "the scores of the k runs that got furthest, not final scores.",
+        "(stratified bootstrap; mean = mean of per-env means; tabular-hard excluded).",
         "",
-        _md_table(_marked_final(tables["final_scores"], data)),
+        _md_table(_marked(tables["final_scores"], data, {"n_seeds": "method"})),
         "### Sample efficiency (`tables/sample_efficiency.csv`)",
         "",
         "Steps X+soar needs to reach the final seed-mean return of X (target, normalised; raw "
@@ -303,18 +311,21 @@ def _write_report_md(
         "(target recomputed per replicate); ∞ = the method misses the target in more than "
         "2.5% of replicates; `never`/— = not reached.",
         "",
-        _md_table(tables["sample_efficiency"], step_cols=["steps_baseline", "steps_method"]),
+        _md_table(_marked(tables["sample_efficiency"], data, SE_MARKS, steps=True),
+                  step_cols=["steps_baseline", "steps_method"]),
         f"### Steps to {threshold:g} of expert (`tables/steps_to_threshold.csv`)",
         "",
         f"Same columns with target = {threshold:g} on the {mode}-normalised scale "
         f"(raw return {th_raw}); envs with scores only.",
         "",
-        _md_table(tables["steps_to_threshold"], step_cols=["steps_baseline", "steps_method"]),
+        _md_table(_marked(tables["steps_to_threshold"], data, SE_MARKS, steps=True),
+                  step_cols=["steps_baseline", "steps_method"]),
         "### Probability of improvement (`tables/probability_of_improvement.csv`)",
         "",
         "P(X+soar > X) per env and over envs (`all`), with 95% stratified bootstrap CI.",
         "",
-        _md_table(tables["probability_of_improvement"]),
+        _md_table(_marked(tables["probability_of_improvement"], data,
+                          {"n_method": "method", "n_baseline": "baseline"})),
     ]
     if not tables["ablation"].empty:
         md += [
