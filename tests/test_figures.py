@@ -18,6 +18,7 @@ from soar_core.report import figures as rf
 from soar_core.report.build import build_report
 from soar_core.report.data import _curve_matrix, _prepare
 from soar_core.report.load import _clean
+from soar_core.report.tables import _final_scores_table
 
 STEPS = np.arange(5_000, 100_001, 5_000)
 ENVS = ("Ant-v5", "HalfCheetah-v5", "Hopper-v5", "Humanoid-v5", "Walker2d-v5", "Swimmer-v5")
@@ -231,6 +232,9 @@ def test_partial_runs_are_drawn_dotted_beside_the_mean_of_the_complete_ones() ->
     assert "dotted" not in fig.get_suptitle()
     legend = [t.get_text() for t in fig.legends[0].get_texts()]  # a partial mean is said so
     assert "ml-irl (n=1 provisional)" in legend and "ml-irl+soar (n=1)" in legend
+    fig = rf.iqm_figure(only_partial, _final_scores_table(only_partial, 20, 0))
+    ticks = [t.get_text() for t in fig.axes[0].get_yticklabels()]
+    assert ticks == ["ml-irl (1\u00a0env, provisional)", "ml-irl+soar (1\u00a0env)"]
 
 
 def test_default_smoothing_depends_on_curve_length() -> None:

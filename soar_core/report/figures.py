@@ -368,7 +368,9 @@ def iqm_figure(data: _Data, final: pd.DataFrame) -> Figure | None:
     methods = [m for m in data.methods if m in set(agg["method"])]
     agg = agg.set_index("method").loc[methods]
     n_env = {m: sum(m in data.methods_in(e) for e in scored) for m in methods}
-    labels = [_wrap(f"{names[m]} ({n_env[m]}\u00a0env)", 40) for m in methods]  # nbsp: kept whole
+    labels = [_wrap(f"{names[m]} ({n_env[m]}\u00a0env"  # nbsp: kept whole
+                    + (", provisional" if data.provisional("all", m) else "") + ")", 40)
+              for m in methods]  # provisional: no run of it has finished, not a final score
     fig = _new_figure(5.0, _rows_height(labels))
     ax = fig.subplots()
     _interval_panel(

@@ -245,7 +245,9 @@ def _write_report_md(
         "final_iqm": (
             "Final-score IQM",
             f"Interquartile mean of the {mode}-normalised final scores of all runs over envs "
-            "with scores, with 95% stratified-bootstrap intervals (runs resampled within env).",
+            "with scores, with 95% stratified-bootstrap intervals (runs resampled within env); "
+            "a method marked provisional has no finished run yet (the scores of its runs that "
+            "got furthest).",
         ),
         "performance_profile": (
             "Performance profiles",
