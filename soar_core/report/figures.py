@@ -167,7 +167,7 @@ def learning_curves_figure(data: _Data,
     greys: dict[str, str] = {}
     lines: dict[str, Any] = {}
     partials: dict[str, list[int]] = {}
-    unfinished: dict[str, list[bool]] = {}  # per panel: no seed finished, the mean is provisional
+    unfinished: dict[str, list[bool]] = {}  # per panel: a mean over provisional seeds
     for ax, env in zip(axes, envs, strict=True):
         norm = data.norms[env] if normalized else None
         drawn_ref: set[tuple] = set()
@@ -211,7 +211,7 @@ def learning_curves_figure(data: _Data,
             handles.setdefault(m, line)
             counts.setdefault(m, []).append(len(runs))
             partials.setdefault(m, []).append(len(partial))
-            unfinished.setdefault(m, []).append(not done or any(r.provisional for r in runs))
+            unfinished.setdefault(m, []).append(any(r.provisional for r in runs))
             rc = (refcurves or {}).get((env, m))
             if rc is None or not len(rc):
                 continue
