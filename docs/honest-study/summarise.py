@@ -16,6 +16,9 @@ state with the step it reached; then n of N runs done, N the runs the study file
   smallest difference these seeds would see and the seeds per method a difference that large,
   or one of 10% of the expert's return, would need; and the same paired by seed (a seed fixes
   both methods' initial reward net, so outcomes may go together);
+- each configuration's final scores: seeds done, mean with its t 95% interval, and for X+soar the
+  ratio of its mean to X's with a percentile-bootstrap 95% interval (seeds resampled within each
+  arm; with 3 seeds an arm the bootstrap sees few distinct draws, so it is a rough interval);
 - for each +soar run, its critic ensemble's Q scale and spread against the clip sigma.
 Numbers are read, never typed.
 """
@@ -29,6 +32,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from soar_core.report.stats import t_quantile_975
@@ -129,6 +133,35 @@ def paired(a: dict[int, float], b: dict[int, float], expert: float) -> str:
             "return")
 
 
+def finals_table(finals: dict[str, dict[int, float]], n_boot: int = 10_000) -> list[str]:
+    """Per configuration and budget: seeds done, mean and its t 95% interval; for X+soar also the
+    ratio of its mean to X's, with a percentile-bootstrap interval (seeds resampled with
+    replacement within each arm, a fixed generator)."""
+    if not finals:
+        return []
+    rng = np.random.default_rng(0)
+    out = ["\n**Final scores per configuration** (done runs; mean with its t 95% interval; +soar "
+           "against its base: ratio of means, percentile bootstrap over seeds within each arm)\n",
+           "| config | seeds | mean | 95% CI | ratio to base | ratio 95% CI |", "|---|---|---|---|---|---|"]
+    for m in sorted(finals):
+        x = np.array(list(finals[m].values()))
+        half = float(t_quantile_975(x.size - 1)) * x.std(ddof=1) / math.sqrt(x.size) \
+            if x.size > 1 else math.nan
+        ci = f"{x.mean() - half:.0f} to {x.mean() + half:.0f}" if x.size > 1 else ""
+        ratio = lo = hi = ""
+        base = m.replace("+soar", "")
+        if "+soar" in m and base in finals:
+            y = np.array(list(finals[base].values()))
+            ratio = f"{x.mean() / y.mean():.2f}"
+            if min(x.size, y.size) > 1:
+                bx = x[rng.integers(0, x.size, (n_boot, x.size))].mean(axis=1)
+                by = y[rng.integers(0, y.size, (n_boot, y.size))].mean(axis=1)
+                lo, hi = (f"{q:.2f}" for q in np.quantile(bx / by, [0.025, 0.975]))
+        out.append(f"| {m} | {x.size} | {x.mean():.0f} | {ci} | {ratio} | "
+                   + (f"{lo} to {hi}" if lo else "") + " |")
+    return out
+
+
 def comparisons(finals: dict[str, dict[int, float]], expert: float) -> list[str]:
     """X+soar against X, for each pair with at least two done seeds on each side."""
     out = []
@@ -224,9 +257,13 @@ def main(root: Path) -> None:
             else:
                 cells.append(str(v))
         print("| " + " | ".join(cells) + " |")
-    for line in remedies_at(curves) + comparisons(finals, expert) + ensembles(loaded):
+    for line in (remedies_at(curves) + finals_table(finals) + comparisons(finals, expert)
+                 + ensembles(loaded)):
         print(line)
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).parent / "runs")
+    runs_dir = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).parent / "runs"
+    if not runs_dir.is_dir():
+        sys.exit(f"usage: python docs/honest-study/summarise.py [RUNS_DIR]; no folder {runs_dir}")
+    main(runs_dir)
