@@ -7,6 +7,7 @@ import json
 import os
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -38,7 +39,14 @@ from soar_cli.common import (
     show_value,
     slurm_options,
 )
+from soar_core.config import SACConfig
 from soar_core.errors import SoarError, UsageError
+
+# Grid axes with a flag of their own beyond the table's fixed columns: (column, value, default).
+GRID_COLUMNS: list[tuple[str, Callable[[Any], str], str]] = [
+    ("ensemble", lambda c: c.sac.ensemble, SACConfig.ensemble),
+    ("precision", lambda c: c.sac.precision, SACConfig.precision),
+]
 
 
 def plan_costs(jobs: list) -> tuple[dict[tuple[str, str], float], float, list[str]]:
@@ -73,7 +81,8 @@ def plan_json(jobs: list, out_dir: Path) -> dict[str, Any]:
     return {"out": str(out_dir), "runs": [
         {"env": j.cfg.env, "algo": j.cfg.algo, "seed": j.cfg.seed, "steps": j.cfg.steps,
          "critics": j.cfg.sac.critics, "sigma": j.cfg.sac.sigma, "experts": j.cfg.experts,
-         "critic_reward": j.cfg.critic_reward, "run_id": j.cfg.run_id(),
+         "critic_reward": j.cfg.critic_reward,
+         **{name: get(j.cfg) for name, get, _ in GRID_COLUMNS}, "run_id": j.cfg.run_id(),
          "run_dir": str(j.run_dir), "set": {k: show_value(v) for k, v in j.changed.items()},
          "core_hours": core_hours(j.cfg)} for j in jobs],
         "core_hours": {"total": total, "per_env_algo": [
@@ -286,16 +295,21 @@ def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, preci
             return plan_json(jobs, out_dir)
         warm_up_warnings()
         changed = any(j.changed for j in jobs)
+        # the grid axes with a flag of their own, as columns where a job leaves the default
+        # (else two runs of a --ensemble grid would differ only in their run ids)
+        axes = [(name, get) for name, get, default in GRID_COLUMNS
+                if any(get(j.cfg) != default for j in jobs)]
         rows = []
         for j in jobs:
             c = j.cfg
             diff = [" ".join(f"{k}={show_value(v)}" for k, v in j.changed.items())
                     or "(the preset's values)"] if changed else []
             rows.append([c.env, c.algo, str(c.seed), str(c.steps), str(c.sac.critics),
-                         f"{c.sac.sigma:g}", str(c.experts), f"{c.critic_reward} reward", *diff,
-                         c.dirname()])
+                         f"{c.sac.sigma:g}", str(c.experts), f"{c.critic_reward} reward",
+                         *(get(c) for _, get in axes), *diff, c.dirname()])
         print_rows(f"{len(jobs)} job(s) -> {out_dir}",
                    ["env", "algo", "seed", "steps", "L", "sigma", "experts", "critics train on",
+                    *(name for name, _ in axes),
                     *(["--set (differs from the preset)"] if changed else []), "run"], rows)
         out.print(f"{len(jobs)} jobs")
         print_cost(jobs)

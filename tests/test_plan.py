@@ -60,6 +60,22 @@ def test_the_dry_run_as_json_is_the_plan_as_data(tmp_path) -> None:
     assert plan["core_hours"]["guessed_envs"] == ["Swimmer-v5"]
 
 
+def test_the_dry_run_names_the_ensemble_and_precision_of_each_run(tmp_path) -> None:
+    """Runs of an --ensemble grid differ in no other column, so the axis is shown (as a column
+    only where a run leaves the default, always in the JSON)."""
+    text = dry("--algos", "ml-irl+soar", "--envs", "Hopper-v5", "--ensemble", "dropout,shared",
+               "--out", str(tmp_path))
+    rows = [ln.split("\t") for ln in text.splitlines() if "\t" in ln]
+    col = rows[0].index("ensemble")
+    assert [r[col] for r in rows[1:]] == ["dropout", "shared"] and "precision" not in rows[0]
+    assert "ensemble" not in dry("--algos", "ml-irl", "--envs", "Hopper-v5", "--out", str(tmp_path))
+    text = dry("--algos", "ml-irl+soar", "--envs", "Hopper-v5", "--ensemble", "dropout,shared",
+               "--json", "--out", str(tmp_path))
+    runs = json.loads(text[text.index("{"):])["runs"]
+    assert [(r["ensemble"], r["precision"]) for r in runs] == [("dropout", "fp32"),
+                                                               ("shared", "fp32")]
+
+
 def test_a_piped_dry_run_prints_every_value_whole(tmp_path) -> None:
     """CliRunner's stdout is not a terminal: tab-separated rows, nothing cut."""
     text = dry("--algos", "ml-irl+soar", "--envs", "Pendulum-v1", "--seeds", "2",
