@@ -31,6 +31,11 @@ def report(
     smooth: Annotated[int | None, typer.Option(
         help="moving average of the curves over K evaluations (0 = raw; default: about 1/20 "
              "of the longest curve)")] = None,
+    study: Annotated[Path | None, typer.Option(
+        help="report the runs this study file plans (those started so far), instead of "
+             "results folders")] = None,
+    part: Annotated[str | None, typer.Option(
+        help="with --study: only these of its parts (comma-separated names)")] = None,
 ) -> None:
     """Figures, tables and report.md from learning curves (`soar analyze` is the same)."""
     folder_option(out_dir, "out")
@@ -42,6 +47,12 @@ def report(
     at_most(n_boot, "n-boot")
     if smooth is not None and smooth < 0:
         raise UsageError(f"--smooth must be 0 (raw) or a number of evaluations, got {smooth}")
+    if part is not None and study is None:
+        raise UsageError("--part picks parts of a --study file")
+    if study is not None and inputs:
+        raise UsageError("give results folders or --study, not both")
+    if study is not None:
+        inputs = _study_inputs(study, part)
     from soar_core.report.build import build_report, print_summary
 
     paths = inputs or ([] if reference else [Path("results")])
@@ -58,3 +69,18 @@ def report(
     if summary.empty:
         raise SoarError(f"nothing to report in {', '.join(map(str, paths)) or reference}")
     out.print(f"report: {summary.report_md}")
+
+
+def _study_inputs(study: Path, part: str | None) -> list[Path]:
+    """The planned run folders of the study's parts that have started (a curve on disk)."""
+    from soar_cli.run_cmd import study_run_dirs
+
+    planned = study_run_dirs(study, parse_list(part, str, "part"))
+    started = [d for d in planned if (d / "curve.parquet").exists()]
+    if not started:
+        raise SoarError(f"--study {study}: none of its {len(planned)} planned runs has started "
+                        "(no curve.parquet in their folders): nothing to report")
+    out.print(f"--study {study}" + (f" --part {part}" if part else "")
+              + f": {len(started)} of {len(planned)} planned runs have started", highlight=False,
+              soft_wrap=True)
+    return started

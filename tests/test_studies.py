@@ -100,3 +100,39 @@ def test_the_ensemble_study_file_plans_its_committed_folders() -> None:
     assert len(committed) >= 6 and committed <= planned
     reused = {d.name for d in (ROOT / "docs/reference-study/runs").glob("Hopper-v5__*")}
     assert len(committed & reused) == 6
+
+
+def test_report_study_reads_the_started_runs_of_the_parts_named(tmp_path, monkeypatch) -> None:
+    """`soar report --study F --part P` reports the run folders P plans that have a curve, not
+    every run beside them (the honest study's parts share one folder)."""
+    import pandas as pd
+
+    from soar_cli.report_cmd import _study_inputs
+
+    monkeypatch.chdir(ROOT)  # a study's `out` is relative to where soar runs
+    study = Path("studies/honest-study.yaml")
+    part_a = _study_inputs(study, "a")
+    assert len(part_a) == 6 and all(d.parent == Path("docs/honest-study/runs") for d in part_a)
+    absorbing = _study_inputs(study, "b-absorbing")
+    assert len(absorbing) == 2 and not set(absorbing) & set(part_a)
+    assert all(json.loads((d / "config.json").read_text())["loop"]["absorbing"] for d in absorbing)
+    assert len(_study_inputs(study, "a,b-absorbing")) == 8
+    out = tmp_path / "report"
+    res = CliRunner().invoke(app, ["report", "--study", str(study), "--part", "b-absorbing",
+                                   "--n-boot", "20", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "2 of 2 planned runs have started" in res.output
+    scores = pd.read_csv(out / "tables/final_scores.csv")
+    assert set(scores["n_seeds"]) == {2} and scores["method"].nunique() == 1
+
+
+def test_report_study_errors_are_one_line(tmp_path) -> None:
+    f = tmp_path / "s.yaml"
+    f.write_text(STUDY.replace("envs:", f"out: {tmp_path / 'runs'}\nenvs:"))
+    for args, want in ((["--part", "base"], "--part picks parts of a --study file"),
+                       ([str(tmp_path), "--study", str(f)], "not both"),
+                       (["--study", str(f), "--part", "bse"], "no such part"),
+                       (["--study", str(f)], "none of its 3 planned runs has started")):
+        res = CliRunner().invoke(app, ["report", *args, "--out", str(tmp_path / "r")])
+        assert res.exit_code != 0 and want in res.output, res.output
+        assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
