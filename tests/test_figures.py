@@ -235,6 +235,14 @@ def test_partial_runs_are_drawn_dotted_beside_the_mean_of_the_complete_ones() ->
     fig = rf.iqm_figure(only_partial, _final_scores_table(only_partial, 20, 0))
     ticks = [t.get_text() for t in fig.axes[0].get_yticklabels()]
     assert ticks == ["ml-irl (1\u00a0env, provisional)", "ml-irl+soar (1\u00a0env)"]
+    for fig in (rf.profile_figure(only_partial, n_boot=20, seed=0),
+                rf.average_figure(only_partial, n_boot=20, seed=0)):  # every figure says so
+        legend = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert "ml-irl (1 run, provisional)" in legend and "ml-irl+soar (1 run)" in legend
+    poi = pd.DataFrame({"env": ["all"], "method": ["ml-irl+soar"], "baseline": ["ml-irl"],
+                        "poi": [0.6], "ci_low": [0.4], "ci_high": [0.8]})
+    (tick,) = [t.get_text() for t in rf.poi_figure(only_partial, poi).axes[0].get_yticklabels()]
+    assert tick.replace("\n", " ") == "P(ml-irl+soar > ml-irl) (provisional)"
 
 
 def test_default_smoothing_depends_on_curve_length() -> None:

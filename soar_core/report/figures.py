@@ -296,6 +296,13 @@ def _average_env_set(data: _Data, smooth_data: _Data, scored: list[str]
     return env_set, drawn, left
 
 
+def _runs_label(data: _Data, label: str, m: str, n: int) -> str:
+    """A legend entry of final or averaged scores: the method, its runs, and whether they are
+    provisional (no run of it has finished: the scores are its unfinished runs' so far)."""
+    return (f"{label} ({n} run{'s' if n != 1 else ''}"
+            + (", provisional" if data.provisional("all", m) else "") + ")")
+
+
 def average_figure(data: _Data, n_boot: int, seed: int, smooth: int = 0,
                    notes: list[str] | None = None) -> Figure | None:
     """(b) across-env average of normalised return vs step (paper Figure 1 style), with a
@@ -323,7 +330,7 @@ def average_figure(data: _Data, n_boot: int, seed: int, smooth: int = 0,
         every = max(1, grid.size // 6)
         (line,) = ax.plot(grid, mean, color=st["color"], ls=st["linestyle"], lw=1.5,
                           marker=st["marker"], ms=3.5, markevery=every, gid=f"mean|{m}")
-        entries[f"{labels[m]} ({n} run{'s' if n != 1 else ''})"] = line
+        entries[_runs_label(data, labels[m], m, n)] = line
     entries["expert"] = ax.axhline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlabel("policy-phase env steps")
     ax.set_ylabel(f"mean {data.mode}-normalised return")
@@ -415,8 +422,7 @@ def profile_figure(data: _Data, n_boot: int, seed: int) -> Figure | None:
                           gid=f"mean|{m}")  # fmt: skip
         if sum(t.size for t in ts) >= MIN_BAND_SEEDS:  # a band from 2 runs means nothing
             ax.fill_between(taus, lo, hi, color=st["color"], alpha=0.14, lw=0, gid=f"band|{m}")
-        n = sum(t.size for t in ts)
-        entries[f"{labels[m]} ({n} run{'s' if n != 1 else ''})"] = line
+        entries[_runs_label(data, labels[m], m, sum(t.size for t in ts))] = line
     if taus[0] <= 1.0 <= taus[-1]:
         entries["expert"] = ax.axvline(1.0, color="0.2", ls=":", lw=0.9)
     ax.set_xlim(taus[0], taus[-1])
@@ -435,7 +441,9 @@ def poi_figure(data: _Data, poi: pd.DataFrame) -> Figure | None:
     if agg.empty:
         return None
     styles, names = _styles(data), legend_labels(data)
-    labels = [_wrap(f"P({names.get(m, m)} > {names.get(b, b)})", 34)
+    labels = [_wrap(f"P({names.get(m, m)} > {names.get(b, b)})"
+                    + (" (provisional)" if data.provisional("all", m)
+                       or data.provisional("all", b) else ""), 34)
               for m, b in zip(agg["method"], agg["baseline"], strict=True)]
     fig = _new_figure(4.8, _rows_height(labels))
     ax = fig.subplots()

@@ -240,7 +240,7 @@ def _write_report_md(
             "Across-env average",
             f"Mean over envs with scores of the {mode}-normalised seed-mean return, on a common "
             "step grid up to the shortest env (paper Figure 1 style), with a 95% stratified "
-            "bootstrap band.",
+            "bootstrap band (a method marked provisional has no finished run yet).",
         ),
         "final_iqm": (
             "Final-score IQM",
@@ -252,12 +252,14 @@ def _write_report_md(
         "performance_profile": (
             "Performance profiles",
             f"Fraction of runs (all envs with scores pooled) whose {mode}-normalised final score "
-            "exceeds tau, rliable's score distribution, with a 95% stratified-bootstrap band.",
+            "exceeds tau, rliable's score distribution, with a 95% stratified-bootstrap band "
+            "(a method marked provisional has no finished run yet, as above).",
         ),
         "probability_of_improvement": (
             "Probability of improvement",
             "P(X+soar > X): chance that a random run of X+soar ends above a random run of X in "
-            "the same env (ties 1/2), averaged over envs, with a 95% stratified bootstrap CI.",
+            "the same env (ties 1/2), averaged over envs, with a 95% stratified bootstrap CI "
+            "(provisional where either side has no finished run yet).",
         ),
         "ablation_critics": (
             "Ablation: number of critic pairs L",
