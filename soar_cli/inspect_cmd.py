@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from soar_cli.common import DEFAULT_ROOT, at_most, err, one_line_errors, out, show_value
+from soar_cli.common import DEFAULT_ROOT, at_most, err, one_line_errors, out, parse_list, show_value
 from soar_core.errors import SoarError, UsageError
 
 
@@ -136,33 +136,52 @@ def list_(
 
 # ------------------------------------------------------------------------------- status
 @one_line_errors
-def status(results: Annotated[Path, typer.Argument(help="results folder")] = Path("results"),
+def status(results: Annotated[Path | None, typer.Argument(
+               help="results folder [default: results]")] = None,
            as_json: Annotated[bool, typer.Option(
                "--json", help="one JSON object: counts and a record per run")] = False,
+           study: Annotated[Path | None, typer.Option(
+               help="the runs this study file plans, started or not (a run not started yet "
+                    "is pending), instead of a results folder")] = None,
+           part: Annotated[str | None, typer.Option(
+               help="with --study: only these of its parts (comma-separated names)")] = None,
            ) -> None:
     """Done / running / failed / pending runs of a sweep (e.g. one running elsewhere)."""
     from soar_cli.backends import slurm_jobs_alive
     from soar_cli.sweep import print_outcome, status_records
     from soar_core.data.done import run_folders
 
-    if not results.is_dir():
-        raise SoarError(f"no results folder at {results}")
-    dirs, junk = run_folders(results)
-    if junk:
-        err.print(f"not run folders (no run config or status in them), not listed: "
-                  f"{', '.join(d.name for d in junk)}", highlight=False, soft_wrap=True)
-    if not dirs:
-        raise SoarError(f"no runs in {results}")
+    if part is not None and study is None:
+        raise UsageError("--part picks parts of a --study file")
+    if study is not None and results is not None:
+        raise UsageError("give a results folder or --study, not both")
+    if study is not None:
+        from soar_cli.run_cmd import study_run_dirs
+
+        dirs = study_run_dirs(study, parse_list(part, str, "part"))
+        title = f"{study}" + (f", part {part}" if part else "")
+        source = {"study": str(study), "parts": parse_list(part, str, "part")}
+    else:
+        results = results or Path("results")
+        if not results.is_dir():
+            raise SoarError(f"no results folder at {results}")
+        dirs, junk = run_folders(results)
+        if junk:
+            err.print(f"not run folders (no run config or status in them), not listed: "
+                      f"{', '.join(d.name for d in junk)}", highlight=False, soft_wrap=True)
+        if not dirs:
+            raise SoarError(f"no runs in {results}")
+        title, source = str(results), {"results": str(results)}
     alive = slurm_jobs_alive(dirs)
     if as_json:
         records = status_records(dirs, alive)
         c = {k: sum(r["counted_as"] == k for r in records)
              for k in ("done", "running", "failed", "pending")}
-        print(json.dumps({"results": str(results), "counts": c, "runs": records}, indent=1))
+        print(json.dumps({**source, "counts": c, "runs": records}, indent=1))
         if c["failed"]:
             raise typer.Exit(1)
         return
-    c = print_outcome(out, dirs, f"{results}", alive=alive)
+    c = print_outcome(out, dirs, title, alive=alive)
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
 

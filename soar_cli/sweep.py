@@ -151,6 +151,8 @@ def _note(d: Path, state: str, st: dict) -> str:
         return where + resumed
     if state == "pending" and st.get("requeued"):
         return "requeued (preempted or timed out)"
+    if state == "pending" and not d.exists():  # `soar status --study`: planned, never launched
+        return "not started (no run folder yet)"
     return ""
 
 

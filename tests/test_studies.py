@@ -136,3 +136,28 @@ def test_report_study_errors_are_one_line(tmp_path) -> None:
         res = CliRunner().invoke(app, ["report", *args, "--out", str(tmp_path / "r")])
         assert res.exit_code != 0 and want in res.output, res.output
         assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
+
+
+def test_status_study_lists_every_planned_run_started_or_not(tmp_path) -> None:
+    """`soar status --study F` counts the runs F plans, those with no folder yet as pending
+    ("not started"), and --part narrows it; a failed one still exits 1."""
+    f = tmp_path / "s.yaml"
+    f.write_text(STUDY.replace("envs:", f"out: {tmp_path / 'runs'}\nenvs:"))
+    plan = json.loads(CliRunner().invoke(app, ["run", "--study", str(f), "--dry-run",
+                                               "--json"]).stdout)
+    failed = Path(plan["parts"][0]["runs"][0]["run_dir"])
+    failed.mkdir(parents=True)
+    (failed / "status.json").write_text(json.dumps({"state": "failed", "error": "diverged"}))
+    res = CliRunner().invoke(app, ["status", "--study", str(f), "--json"])
+    assert res.exit_code == 1, res.output
+    doc = json.loads(res.stdout)
+    assert doc["study"] == str(f) and doc["counts"] == {"done": 0, "running": 0, "failed": 1,
+                                                         "pending": 2}
+    assert [r["note"] for r in doc["runs"]].count("not started (no run folder yet)") == 2
+    res = CliRunner().invoke(app, ["status", "--study", str(f), "--part", "remedy"])
+    assert res.exit_code == 0, res.output
+    assert res.output.count("not started") == 1 and "pending 1" in res.output
+    for args, want in ((["--part", "remedy"], "--part picks parts of a --study file"),
+                       ([str(tmp_path), "--study", str(f)], "not both")):
+        res = CliRunner().invoke(app, ["status", *args])
+        assert res.exit_code == 2 and want in res.output, res.output
