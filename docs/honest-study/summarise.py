@@ -19,6 +19,8 @@ state with the step it reached; then n of N runs done, N the runs the study file
 - each configuration's final scores: seeds done, mean with its t 95% interval, and for X+soar the
   ratio of its mean to X's with a percentile-bootstrap 95% interval (seeds resampled within each
   arm; with 3 seeds an arm the bootstrap sees few distinct draws, so it is a rough interval);
+- for each 300k run, its learned reward's margin (expert's states over the agent's) early on,
+  the step it left the plateau, and its final score;
 - for each +soar run, its critic ensemble's Q scale and spread against the clip sigma.
 Numbers are read, never typed.
 """
@@ -199,6 +201,31 @@ def ensembles(runs: list[tuple[dict, pd.DataFrame]]) -> list[str]:
     return out
 
 
+def margins(runs: list[tuple[dict, pd.DataFrame]], budget: int = 300_000,
+            at: tuple[int, ...] = (5_000, 20_000, 50_000, 100_000), level: float = 1500.0
+            ) -> list[str]:
+    """For each `budget`-step run: its learned reward's margin r_expert - r_agent (the mean
+    reward of the expert's states minus the agent's, per iteration) at a few steps, the first
+    step its return passed `level`, and its final score if done: whether a seed that leaves the
+    plateau is one whose reward ranked the expert's states above the agent's early."""
+    rows = [(c, d) for c, d in runs if int(c["steps"]) == budget and "reward_expert" in d]
+    if not rows:
+        return []
+    out = [f"\n**The learned reward's margin and the plateau** ({budget // 1000}k runs; margin = "
+           "mean r over the expert's states minus over the agent's, at the iteration ending at "
+           f"that step; 'passed {level:.0f}' = the first evaluation above it)\n",
+           "| config | seed | " + " | ".join(f"margin {s // 1000}k" for s in at)
+           + f" | passed {level:.0f} at | final |", "|---|---|" + "---|" * (len(at) + 2)]
+    for c, d in sorted(rows, key=lambda r: (config_label(r[0]), r[0]["seed"])):
+        m = (d["reward_expert"] - d["reward_agent"]).set_axis(d["step"])
+        above = d.loc[d["det_return"] > level, "step"]
+        final = f"{score_upto(d, budget):.0f}" if d["step"].max() >= budget else ""
+        out.append(f"| {config_label(c)} | {c['seed']} | "
+                   + " | ".join(f"{m[s]:+.3f}" if s in m.index else "" for s in at)
+                   + f" | {f'{int(above.iloc[0]) // 1000}k' if len(above) else 'no'} | {final} |")
+    return out
+
+
 def main(root: Path) -> None:
     rows = []
     curves: dict[tuple[str, int, int], pd.DataFrame] = {}  # (config, budget, seed)
@@ -258,7 +285,7 @@ def main(root: Path) -> None:
                 cells.append(str(v))
         print("| " + " | ".join(cells) + " |")
     for line in (remedies_at(curves) + finals_table(finals) + comparisons(finals, expert)
-                 + ensembles(loaded)):
+                 + margins(loaded) + ensembles(loaded)):
         print(line)
 
 
