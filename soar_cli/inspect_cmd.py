@@ -155,10 +155,12 @@ def status(results: Annotated[Path | None, typer.Argument(
         raise UsageError("--part picks parts of a --study file")
     if study is not None and results is not None:
         raise UsageError("give a results folder or --study, not both")
+    plan: dict[Path, dict] = {}
     if study is not None:
-        from soar_cli.run_cmd import study_run_dirs
+        from soar_cli.run_cmd import study_plan
 
-        dirs = study_run_dirs(study, parse_list(part, str, "part"))
+        plan = study_plan(study, parse_list(part, str, "part"))
+        dirs = list(plan)
         title = f"{study}" + (f", part {part}" if part else "")
         source = {"study": str(study), "parts": parse_list(part, str, "part")}
     else:
@@ -175,6 +177,10 @@ def status(results: Annotated[Path | None, typer.Argument(
     alive = slurm_jobs_alive(dirs)
     if as_json:
         records = status_records(dirs, alive)
+        for r in records:  # a planned run with no folder yet: what it will be, from the plan
+            for k in ("env", "algo", "seed", "steps"):
+                if r[k] is None and Path(r["path"]) in plan:
+                    r[k] = plan[Path(r["path"])][k]
         c = {k: sum(r["counted_as"] == k for r in records)
              for k in ("done", "running", "failed", "pending")}
         print(json.dumps({**source, "counts": c, "runs": records}, indent=1))

@@ -73,9 +73,9 @@ def report(
 
 def _study_inputs(study: Path, part: str | None) -> list[Path]:
     """The planned run folders of the study's parts that have started (a curve on disk)."""
-    from soar_cli.run_cmd import study_run_dirs
+    from soar_cli.run_cmd import study_plan
 
-    planned = study_run_dirs(study, parse_list(part, str, "part"))
+    planned = list(study_plan(study, parse_list(part, str, "part")))
     started = [d for d in planned if (d / "curve.parquet").exists()]
     if not started:
         raise SoarError(f"--study {study}: none of its {len(planned)} planned runs has started "

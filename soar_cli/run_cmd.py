@@ -212,24 +212,24 @@ def run(
         raise SoarError("; ".join(problems))
 
 
-def study_run_dirs(study: Path, parts: list[str] | None) -> list[Path]:
-    """The run folders a study file plans (the parts named, or all of them), as its dry run
-    lists them: what `soar report --study` reads. The options `soar run` would take from the
-    command line are its defaults here."""
+def study_plan(study: Path, parts: list[str] | None) -> dict[Path, dict[str, Any]]:
+    """The runs a study file plans (the parts named, or all of them) by run folder, each as its
+    `--dry-run --json` record: what `soar report --study` and `soar status --study` read. The
+    options `soar run` would take from the command line are its defaults here."""
     import inspect
 
     from soar_cli.studies import load_parts
 
     defaults = {n: p.default for n, p in inspect.signature(run).parameters.items()
                 if n not in ("ctx", "study", "part")}
-    dirs: list[Path] = []
+    runs: dict[Path, dict[str, Any]] = {}  # a run two parts plan is listed once
     for name, options in load_parts(study, parts):
         plan = _run(**(defaults | options | {"dry_run": True, "json_": True}))
         if plan is None:  # the tabular study writes one table, not run folders
             raise UsageError(f"--study {study}" + (f", part {name}" if name else "")
-                             + ": its runs are tabular; report its folder instead")
-        dirs += [Path(r["run_dir"]) for r in plan["runs"]]
-    return list(dict.fromkeys(dirs))  # a run two parts plan is reported once
+                             + ": its runs are tabular; use its results folder instead")
+        runs |= {Path(r["run_dir"]): r for r in plan["runs"]}
+    return runs
 
 
 def _run(algos, envs, seeds, steps, experts, critics, clip, critic_reward, precision, ensemble,

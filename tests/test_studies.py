@@ -154,6 +154,8 @@ def test_status_study_lists_every_planned_run_started_or_not(tmp_path) -> None:
     assert doc["study"] == str(f) and doc["counts"] == {"done": 0, "running": 0, "failed": 1,
                                                          "pending": 2}
     assert [r["note"] for r in doc["runs"]].count("not started (no run folder yet)") == 2
+    assert [(r["algo"], r["seed"], r["steps"]) for r in doc["runs"]][1:] == [
+        ("ml-irl", 1, 2000), ("ml-irl", 0, 2000)]  # not started: what the plan says they are
     res = CliRunner().invoke(app, ["status", "--study", str(f), "--part", "remedy"])
     assert res.exit_code == 0, res.output
     assert res.output.count("not started") == 1 and "pending 1" in res.output
