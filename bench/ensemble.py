@@ -1,13 +1,15 @@
 """What each critic ensemble costs at L = 4, Hopper shapes (obs 11, act 3), batch 100, 256-256.
 
-For `sac.ensemble` independent (2L MLPs, the hand-written update), dropout (one DroQ pair, L
-dropout passes) and shared (one trunk, 2L heads), both trained by autograd: the memory of the
+For `sac.ensemble` independent (2L MLPs), dropout (one DroQ pair, L dropout passes) and
+shared (one trunk, 2L heads), each trained by its hand-written passes: the memory of the
 SAC state that grows with the ensemble (parameters of actor, critics and targets, plus Adam's two
 moments of actor and critics; no replay buffer) and updates per second on one core, as
 `bench/critic_update.py` counts an update (minibatch sampling and reward relabelling included).
 Each rate is also given as a fraction of the rate the core's matmul speed allows at that
 update's own shapes (critic_update.py's recorder). Every variant is timed in this one run, so
-the ratios are comparable on a busy machine. Ends with the line interface.md defines.
+the ratios are comparable on a busy machine. Then, in the same run, what the hand-written
+passes buy: dropout and shared updated by autograd on the readable losses (`SAC.critic_loss`,
+`SAC.actor_loss`, as they trained before). Ends with the line interface.md defines.
 
     python bench/ensemble.py [--seconds 5]
 """
@@ -20,7 +22,7 @@ from common import timed_args
 from critic_update import ACT, OBS, make_step, matmul_bound, rate
 
 from soar_core.config import SACConfig
-from soar_core.learn.sac import ENSEMBLES, SAC
+from soar_core.learn.sac import ENSEMBLES, SAC, adam_step
 
 L = 4
 
@@ -29,6 +31,25 @@ def build(kind: str, device: torch.device) -> SAC:
     torch.manual_seed(0)
     return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT),
                SACConfig(critics=L, sigma=5.0, ensemble=kind), device)
+
+
+class AutogradUpdate:
+    """`SAC.update` by autograd on the readable losses instead of the hand-written passes: the
+    critics' step, then the actor's against the stepped critics, then the Polyak average."""
+
+    def __init__(self, sac: SAC):
+        self.sac, self.L = sac, sac.L
+
+    def update(self, batch, actor_obs: torch.Tensor) -> None:
+        s = self.sac
+        for loss, module, opt, flat in ((lambda: s.critic_loss(batch)[0], s.critic, s.critic_opt,
+                                         s.critic_flat),
+                                        (lambda: s.actor_loss(actor_obs)[0], s.actor, s.actor_opt,
+                                         s.actor_flat)):
+            grads = torch.autograd.grad(loss(), list(module.parameters()))
+            adam_step(opt, flat, torch.cat([g.reshape(-1) for g in grads]))
+        with torch.no_grad():
+            s.target_flat.lerp_(s.critic_flat, 1.0 - s.cfg.polyak)
 
 
 def state_bytes(sac: SAC) -> dict[str, int]:
@@ -68,6 +89,11 @@ def main() -> None:
     base = rates["independent"]
     print("time per update relative to independent: "
           + " ".join(f"{k}={base / r:.2f}" for k, r in rates.items()))
+    by_autograd = {k: rate(AutogradUpdate(build(k, dev)), args.seconds, dev)
+                   for k in ENSEMBLES if k != "independent"}
+    print("hand-written passes against autograd on the losses: "
+          + ", ".join(f"{k} {rates[k]:.1f} against {r:.1f} updates/s ({rates[k] / r:.2f}x)"
+                      for k, r in by_autograd.items()))
     print(f"ensemble L4 MB {' '.join(f'{k}={v:.2f}' for k, v in mb.items())} updates/s "
           + " ".join(f"{k}={v:.1f}" for k, v in rates.items()))
 

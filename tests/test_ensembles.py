@@ -143,9 +143,12 @@ def test_dropout_rate_zero_has_no_optimism() -> None:
 
 
 # ----------------------------------------------------------------------------- the update
-@pytest.mark.parametrize("kind", KINDS)
-def test_update_steps_critics_and_actor_by_the_definitions(kind: str) -> None:
-    fast, ref = make(kind), make(kind)
+@pytest.mark.parametrize("kind, rate", [("dropout", 0.2), ("shared", 0.2),
+                                        ("dropout", 0.0)])  # rate 0: members agree, std 0
+def test_update_steps_critics_and_actor_by_the_definitions(kind: str, rate: float) -> None:
+    """The hand-written passes of `update` against the readable losses differentiated by
+    autograd, from the same state and random stream (the same masks and a' draws)."""
+    fast, ref = make(kind, dropout=rate), make(kind, dropout=rate)
     b, obs = batch(), torch.randn(B, OBS)
     target0 = fast.target_flat.clone()
     torch.manual_seed(7)
@@ -161,11 +164,38 @@ def test_update_steps_critics_and_actor_by_the_definitions(kind: str) -> None:
     ref.actor_opt.step()
     assert diag["critic_loss"].item() == pytest.approx(c_loss.item(), rel=1e-6)
     assert diag["actor_loss"].item() == pytest.approx(a_loss.item(), rel=1e-6, abs=1e-7)
-    assert diag["q_std"].item() == pytest.approx(q_std.item(), rel=1e-6)
+    assert diag["q_std"].item() == pytest.approx(q_std.item(), rel=1e-6, abs=1e-7)
+    assert torch.isfinite(fast.actor_grad).all() and fast.actor_grad.abs().sum() > 0
+    # the gradients themselves (Adam's first step is blind to their scale)
+    torch.testing.assert_close(fast.critic_grad, ref.critic_flat.grad, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(fast.actor_grad, ref.actor_flat.grad, rtol=1e-4, atol=1e-6)
     torch.testing.assert_close(fast.critic_flat, ref.critic_flat)
     torch.testing.assert_close(fast.actor_flat, ref.actor_flat)
     torch.testing.assert_close(fast.target_flat, 0.995 * target0 + 0.005 * fast.critic_flat)
     assert not torch.equal(fast.target_flat, target0)
+
+
+@pytest.mark.parametrize("chunk", [None, 3])  # 3: the draws run out, so it goes on drawing
+def test_dropout_masks_are_iid_bernoulli(chunk: int | None) -> None:
+    """The dropped positions (geometric gaps, not a draw per element) are iid Bernoulli(p):
+    each mask's count is Binomial(n, p), every position is dropped at rate p, none twice."""
+    from soar_core.learn.networks import bernoulli_positions
+
+    torch.manual_seed(0)
+    n, p, draws = 400, 0.05, 2000
+    per_position, totals = torch.zeros(n), []
+    for _ in range(draws):
+        idx = bernoulli_positions(n, p, torch.device("cpu"), chunk)
+        assert idx.unique().numel() == idx.numel() and (0 <= idx).all() and (idx < n).all()
+        per_position[idx] += 1
+        totals.append(idx.numel())
+    assert np.mean(totals) == pytest.approx(n * p, abs=0.5)  # 4.6 standard errors
+    assert np.var(totals) == pytest.approx(n * p * (1 - p), rel=0.2)
+    chi2 = ((per_position - draws * p) ** 2 / (draws * p * (1 - p))).sum().item()
+    assert 0.8 * n < chi2 < 1.2 * n  # chi-square with n - ish degrees of freedom, sd 28
+    assert per_position.min() > 0.5 * draws * p  # no position spared (the first, the last)
+    mask = make("dropout", dropout=0.2).critic._mask(torch.empty(50, 200))
+    assert set(mask.unique().tolist()) == {0.0, 1.25} and mask.mean().item() == pytest.approx(1, abs=0.03)
 
 
 def test_bf16_and_unknown_ensembles_are_refused() -> None:

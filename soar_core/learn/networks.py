@@ -63,6 +63,9 @@ def _f32(x: torch.Tensor) -> torch.Tensor:
     return x if x.dtype == torch.float32 else x.float()
 
 
+LN_EPS = 1e-5  # nn.LayerNorm's
+
+
 def relu_backward(d: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
     """d where the ReLU's output h is positive, else 0 (autograd's own kernel for it)."""
     return torch.ops.aten.threshold_backward(d, h, 0.0)
@@ -172,21 +175,103 @@ class DropoutPair(nn.Module):
 
     def pairs(self, x: torch.Tensor, detach: bool = False) -> torch.Tensor:
         """`detach=True` evaluates with frozen weights (the actor's loss must not move them)."""
-        x = x.unsqueeze(1).expand(self.members, 2, *x.shape[1:])  # [L, 2, B, in]
+        h = self._rows(x)
         n = len(self.weights)
         for i in range(n):
             w, b = self.weights[i], self.biases[i]
             if detach:
                 w, b = w.detach(), b.detach()
-            x = torch.matmul(x, w) + b
+            h = torch.baddbmm(b, h, w)
             if i == n - 1:
                 break
             g, beta = self.norm_weights[i], self.norm_biases[i]
             if detach:
                 g, beta = g.detach(), beta.detach()
-            x = F.dropout(x, self.rate, training=True)
-            x = F.relu(F.layer_norm(x, x.shape[-1:]) * g + beta)
-        return x.squeeze(-1)
+            h = h * self._mask(h)  # dropout, always on
+            h = F.relu(F.layer_norm(h, h.shape[-1:], eps=LN_EPS) * g + beta)
+        return h.view(2, self.members, -1).transpose(0, 1).contiguous()  # [L, 2, B]
+
+    def _rows(self, x: torch.Tensor) -> torch.Tensor:
+        """x [n, B, in] as the twins' batches [2, L * B, in]: the members share the pair's
+        weights, so they are rows of one batch (member j's are rows j * B to (j + 1) * B)."""
+        L, B = self.members, x.shape[1]
+        return x.expand(L, B, x.shape[-1]).reshape(1, L * B, -1).expand(2, -1, -1)
+
+    def _mask(self, like: torch.Tensor) -> torch.Tensor:
+        """A fresh dropout mask shaped like `like`: each element kept w.p. 1 - rate and scaled
+        by 1 / (1 - rate) (F.dropout's), the dropped ones drawn by `bernoulli_positions`. Both
+        passes draw through here in the same order, so `pairs` and `forward_cached` see the
+        same masks from the same random state."""
+        mask = torch.full_like(like, 1.0 / (1.0 - self.rate))
+        if self.rate > 0:
+            mask.view(-1)[bernoulli_positions(mask.numel(), self.rate, like.device)] = 0.0
+        return mask
+
+    # Hand-written passes for SAC's update (no autograd graph; tests/test_ensembles.py checks
+    # them against `pairs` differentiated by autograd): the same layers, every value kept.
+    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[int, list[tuple]]]:
+        """`pairs(x)` [L, 2, B] (fresh masks), and what `backward_cached` needs: x's rows (L,
+        or 1 for one input for every member) and each layer's input, mask and normalisation."""
+        h = self._rows(x)
+        cache: list[tuple] = []
+        n = len(self.weights)
+        for i in range(n):
+            z = torch.baddbmm(self.biases[i].detach(), h, self.weights[i].detach())
+            if i == n - 1:
+                cache.append((h,))
+                q = z.view(2, self.members, -1).transpose(0, 1).contiguous()
+                return q, (x.shape[0], cache)
+            m = self._mask(z)
+            zd = z.mul_(m)  # dropped out
+            normed, mean, rstd = torch.native_layer_norm(zd, z.shape[-1:], None, None, LN_EPS)
+            a = torch.addcmul(self.norm_biases[i].detach(), normed,
+                              self.norm_weights[i].detach()).relu_()
+            cache.append((h, m, zd, mean, rstd, normed, a))
+            h = a
+        raise AssertionError("unreachable: the output layer returns")
+
+    def backward_cached(self, cached: tuple[int, list[tuple]], dq: torch.Tensor,
+                        grads: list[torch.Tensor] | None) -> torch.Tensor | None:
+        """Backpropagate dq = dL/dQ [L, 2, B]: writes every parameter's gradient into `grads`
+        (views in `parameters()` order: weights, biases, norm weights, norm biases; the L
+        members share them, so their rows add) or, with grads None, returns dL/dx ([L, B, in],
+        or [1, B, in] for an input shared by the members)."""
+        rows, cache = cached
+        n, L = len(self.weights), self.members
+        d = dq.transpose(0, 1).reshape(2, -1, 1)  # [2, L * B, 1]
+        for i in reversed(range(n)):
+            h = cache[i][0]
+            if i < n - 1:
+                _, m, zd, mean, rstd, normed, a = cache[i]
+                d = relu_backward(d, a)
+                if grads is not None:
+                    torch.sum(d * normed, 1, keepdim=True, out=grads[2 * n + i])
+                    torch.sum(d, 1, keepdim=True, out=grads[3 * n - 1 + i])
+                d = torch.ops.aten.native_layer_norm_backward(  # the normalisation's own kernel
+                    d * self.norm_weights[i].detach(), zd, zd.shape[-1:], mean, rstd, None, None,
+                    [True, False, False])[0].mul_(m)
+            if grads is not None:
+                torch.bmm(h.transpose(1, 2), d, out=grads[i])
+                torch.sum(d, 1, keepdim=True, out=grads[n + i])
+                if i == 0:
+                    return None
+            d = torch.bmm(d, self.weights[i].detach().transpose(1, 2))
+        dx = d.sum(0).view(L, -1, d.shape[-1])  # the twins read the same x
+        return dx if rows == L else dx.sum(0, keepdim=True)  # shaped like x
+
+
+def bernoulli_positions(n: int, p: float, device: torch.device,
+                        chunk: int | None = None) -> torch.Tensor:
+    """The indices i < n at which n iid Bernoulli(p) draws succeed, found as the running sum of
+    geometric gaps: about n p random numbers instead of n (for DroQ's rate 0.01, a hundredth;
+    drawing a mask element by element cost a fifth of an update). Exact, not an approximation:
+    the gaps between an iid Bernoulli sequence's successes are iid Geometric(p)."""
+    k = chunk or int(n * p + 6 * math.sqrt(n * p) + 16)  # almost always enough at once
+    pos = torch.empty(k, dtype=torch.float64, device=device).geometric_(p).cumsum_(0) - 1
+    while pos[-1].item() < n:  # more successes than drawn for: go on from the last one
+        more = torch.empty(k, dtype=torch.float64, device=device).geometric_(p).cumsum_(0)
+        pos = torch.cat([pos, pos[-1] + more])
+    return pos[pos < n].long()
 
 
 class SharedTrunkEnsemble(nn.Module):
@@ -218,6 +303,45 @@ class SharedTrunkEnsemble(nn.Module):
             w, b = w.detach(), b.detach()
         h = h.expand(self.members, *h.shape[1:]).repeat_interleave(2, dim=0)  # [2L, B, h]
         return torch.baddbmm(b, h, w).view(self.members, 2, -1)
+
+    # Hand-written passes for SAC's update (no autograd graph; tests/test_ensembles.py checks
+    # them against `pairs` differentiated by autograd).
+    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """`pairs(x)` [L, 2, B], and every trunk layer's input plus the features."""
+        inputs, h = [], x
+        for lin in self.trunk[::2]:  # Linear, ReLU, ..., Linear: each Linear then a ReLU
+            inputs.append(h)
+            h = F.linear(h, lin.weight.detach(), lin.bias.detach()).relu_()
+        inputs.append(h)  # the features [n, B, h]
+        h = h.expand(self.members, *h.shape[1:]).repeat_interleave(2, dim=0)  # [2L, B, h]
+        q = torch.baddbmm(self.head_bias.detach(), h, self.head_weight.detach())
+        return q.view(self.members, 2, -1), inputs
+
+    def backward_cached(self, inputs: list[torch.Tensor], dq: torch.Tensor,
+                        grads: list[torch.Tensor] | None) -> torch.Tensor | None:
+        """Backpropagate dq = dL/dQ [L, 2, B]: writes the gradients into `grads` (views in
+        `parameters()` order: the heads' weight and bias, the module's own, then the trunk's
+        weight and bias per layer) or, with grads None, returns dL/dx (shaped like x: [L, B,
+        in], or [1, B, in] when one input is every pair's)."""
+        L, feats = self.members, inputs[-1]
+        d = dq.reshape(2 * L, -1, 1)
+        if grads is not None:
+            h = feats.expand(L, *feats.shape[1:]).repeat_interleave(2, dim=0)
+            torch.bmm(h.transpose(1, 2), d, out=grads[0])
+            torch.sum(d, 1, keepdim=True, out=grads[1])
+        d = torch.bmm(d, self.head_weight.detach().transpose(1, 2)).view(L, 2, *feats.shape[1:])
+        d = d.sum(1) if feats.shape[0] == L else d.sum((0, 1)).unsqueeze(0)  # per input row
+        linears = list(self.trunk[::2])
+        for i in reversed(range(len(linears))):
+            d = relu_backward(d, inputs[i + 1])
+            if grads is not None:
+                x = inputs[i].reshape(-1, inputs[i].shape[-1])
+                torch.mm(d.reshape(-1, d.shape[-1]).t(), x, out=grads[2 + 2 * i])
+                torch.sum(d.reshape(-1, d.shape[-1]), 0, out=grads[3 + 2 * i])
+                if i == 0:
+                    return None
+            d = d @ linears[i].weight.detach()
+        return d
 
 
 def critic_ensemble(kind: str, pairs: int, in_dim: int, hidden: Sequence[int],

@@ -2,8 +2,8 @@
 
 L critic pairs live in one `EnsembleMLP` of 2L members (and one of 2L targets); members 2j and
 2j+1 are pair j's twins (`sac.ensemble` "independent"; the cheaper "dropout" and "shared" kinds
-are in `networks.critic_ensemble` and train by autograd). Each pair trains on its own minibatch
-against its own targets; the actor maximises the optimistic value
+are in `networks.critic_ensemble`; all three train by hand-written passes). Each pair trains
+on its own minibatch against its own targets; the actor maximises the optimistic value
 mean_j min(Q_j1, Q_j2) + kappa * clamp(std_j, 0, sigma).
 With L = 1 the bonus vanishes and this is plain twin-critic SAC.
 """
@@ -11,6 +11,7 @@ With L = 1 the bonus vanishes and this is plain twin-critic SAC.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from soar_core.config import SACConfig
 from soar_core.lazy import networks, torch
@@ -136,40 +137,12 @@ class SAC:
     def update_seeds(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
         """`update` with a leading seed axis: batch [K*L, B, ...] (seed-major), actor_obs
         [K, B, d]; diagnostics [K]. K = `self.seeds`: 1 here, more in `PackedSAC`."""
-        if self.ensemble != "independent":
-            return self._autograd_update(batch, actor_obs[0])
         with torch.no_grad():
             c_loss, q = self._critic_step(batch)
             a_loss, q_std = self._actor_step(actor_obs)
             self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
         return {"critic_loss": c_loss, "actor_loss": a_loss,
                 "q_mean": q.view(self.seeds, -1).mean(-1), "q_std": q_std}
-
-    def _autograd_update(self, batch: Batch, actor_obs: torch.Tensor) -> dict[str, torch.Tensor]:
-        """`update` for the "dropout" and "shared" ensembles: the readable losses, differentiated
-        by autograd (no hand-written passes for them; bench/ensemble.py measures what that
-        costs). Diagnostics [1], as `update_seeds` returns them."""
-        with torch.enable_grad():
-            c_loss, q = self.critic_loss(batch)
-            self._autograd_step(c_loss, self.critic, self.critic_opt, self.critic_flat,
-                                self.critic_grad)
-            a_loss, q_std = self.actor_loss(actor_obs)
-            self._autograd_step(a_loss, self.actor, self.actor_opt, self.actor_flat,
-                                self.actor_grad)
-        with torch.no_grad():
-            self.target_flat.lerp_(self.critic_flat, 1.0 - self.cfg.polyak)
-        return {"critic_loss": c_loss.detach().view(1), "actor_loss": a_loss.detach().view(1),
-                "q_mean": q.detach().mean().view(1), "q_std": q_std.detach().view(1)}
-
-    @staticmethod
-    def _autograd_step(loss: torch.Tensor, module: torch.nn.Module, opt: torch.optim.Adam,
-                       flat: torch.Tensor, grad: torch.Tensor) -> None:
-        """One Adam step of `module` (whose parameters are views of `flat`) on d loss."""
-        params = list(module.parameters())
-        grads = torch.autograd.grad(loss, params, allow_unused=True)
-        torch.cat([torch.zeros_like(p).reshape(-1) if g is None else g.reshape(-1)
-                   for p, g in zip(params, grads, strict=True)], out=grad)
-        adam_step(opt, flat, grad)
 
     # What `PackedSAC` replaces: where the actor's weights live and whose noise is drawn.
     seeds = 1  # K, the seeds trained together; every tensor below has K leading
@@ -213,28 +186,56 @@ class SAC:
         act = t * self.act_scale + self.act_bias
         return act, logp, (inputs, log_std_raw, std, eps, t)
 
+    def _pairs_forward(self, net: torch.nn.Module, x: torch.Tensor,
+                       low: list[torch.Tensor] | None) -> tuple[torch.Tensor, Any]:
+        """Q of every pair [K*L, 2, B] by the network's hand-written pass, and what
+        `_pairs_backward` needs. x [K*L, B, d]: row j is pair j's own minibatch; x [K, B, d]: one
+        batch for all of a seed's pairs (the actor's). The independent ensemble's 2L stacked
+        MLPs read one row each (twins the same); "dropout" and "shared" take x as it is."""
+        if self.ensemble != "independent":
+            return net.forward_cached(x)  # K = 1
+        K, L, B = self.seeds, self.L, x.shape[1]
+        if x.shape[0] == K * L:
+            x = x.repeat_interleave(2, dim=0)  # [2KL, B, d]
+        else:
+            x = x.unsqueeze(1).expand(K, 2 * L, B, -1).reshape(2 * K * L, B, -1)
+        q, cache = net.forward_cached(x, low)
+        return q.view(K * L, 2, B), cache
+
+    def _pairs_backward(self, cache: Any, dq: torch.Tensor, low: list[torch.Tensor] | None,
+                        obs_dim: int | None = None) -> torch.Tensor | None:
+        """Backpropagate dq = dL/dQ [K*L, 2, B] through the critics: into their gradient
+        buffer, or with `obs_dim` (the actor's step; the critics frozen) return dL/da for the
+        actor's one batch [K, B, act], summed over the pairs that read it."""
+        grads = None if obs_dim is not None else self._critic_grads
+        if self.ensemble != "independent":
+            dx = self.critic.backward_cached(cache, dq, grads)
+            return None if dx is None else dx[..., obs_dim:]
+        K, L, B = self.seeds, self.L, dq.shape[-1]
+        dx = self.critic.backward_cached(cache, dq.reshape(2 * K * L, B, 1), grads, low,
+                                         need_input=grads is None)
+        return None if dx is None else dx[..., obs_dim:].unflatten(0, (K, 2 * L)).sum(1)
+
     def _critic_step(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         cfg, K, L = self.cfg, self.seeds, self.L
         B = batch.obs.shape[1]
         next_obs = batch.next_obs.reshape(K, L * B, -1)
         self._actor_low = self._low(self.actor, self.actor_flat)
         next_act, next_logp, _ = self._sample(next_obs, self._actor_low)  # fresh a' per batch
-        x2 = torch.cat([next_obs, next_act], -1).view(K * L, B, -1).repeat_interleave(2, dim=0)
+        x2 = torch.cat([next_obs, next_act], -1).view(K * L, B, -1)
         target_low = self._low(self.target, self.target_flat)
-        q_next = self.target.forward_cached(x2, target_low)[0].view(K * L, 2, B).min(1).values
+        q_next = self._pairs_forward(self.target, x2, target_low)[0].min(1).values
         y = batch.rew + cfg.gamma * (1.0 - batch.done) * (
             q_next - cfg.alpha * next_logp.view(K * L, B))
-        x = torch.cat([batch.obs, batch.act], -1).repeat_interleave(2, dim=0)  # [2KL, B, d]
+        x = torch.cat([batch.obs, batch.act], -1)  # [KL, B, d]
         critic_low = self._low(self.critic, self.critic_flat)
-        q, inputs = self.critic.forward_cached(x, critic_low)
-        q = q.view(K * L, 2, B)
+        q, inputs = self._pairs_forward(self.critic, x, critic_low)
         diff = q - y.unsqueeze(1)
         loss = diff.pow(2).mean(-1).view(K, -1).sum(-1)  # each seed's own loss [K]
         if cfg.q_penalty:
             loss = loss - cfg.q_penalty * q.mean(-1).view(K, -1).sum(-1)
         dq = (2.0 * diff - cfg.q_penalty) / B
-        self.critic.backward_cached(inputs, dq.view(2 * K * L, B, 1), self._critic_grads,
-                                    critic_low, need_input=False)
+        self._pairs_backward(inputs, dq, critic_low)
         adam_step(self.critic_opt, self.critic_flat, self.critic_grad)
         return loss, q
 
@@ -242,9 +243,9 @@ class SAC:
         cfg, K, L = self.cfg, self.seeds, self.L
         _, B, obs_dim = obs.shape
         act, logp, (inputs, log_std_raw, std, eps, t) = self._sample(obs, self._actor_low)
-        x = torch.cat([obs, act], -1).unsqueeze(1).expand(K, 2 * L, B, -1).reshape(2 * K * L, B, -1)
+        x = torch.cat([obs, act], -1)  # [K, B, d]: one batch for each seed's pairs
         critic_low = self._low(self.critic, self.critic_flat)  # the critics just stepped
-        q, critic_inputs = self.critic.forward_cached(x, critic_low)
+        q, critic_inputs = self._pairs_forward(self.critic, x, critic_low)
         q_min, which = q.view(K, L, 2, B).min(2)  # [K, L, B]
         mean = q_min.mean(1, keepdim=True)
         dq_min = torch.full_like(q_min, 1.0 / L)  # dQ_opt / dq_min
@@ -255,13 +256,15 @@ class SAC:
             if cfg.kappa != 0.0 and cfg.sigma > 0.0:
                 q_opt = mean + cfg.kappa * std_q.clamp(0.0, cfg.sigma)
                 inside = (std_q <= cfg.sigma).to(q.dtype)  # where the clamp passes gradient
-                dq_min = dq_min + cfg.kappa * inside * (q_min - mean) / ((L - 1) * std_q)
+                # kappa d std / d q_min; 0 where every member agrees (std 0: autograd's
+                # convention, and where dropout members can coincide exactly)
+                bonus = cfg.kappa * inside * (q_min - mean) / ((L - 1) * std_q)
+                dq_min = dq_min + torch.where(std_q > 0, bonus, 0.0)
         loss = (cfg.alpha * logp - q_opt.squeeze(1)).mean(-1)  # [K]
         # into the critics (frozen) to reach the action: the min routes to the chosen twin
         dq = torch.zeros(K, L, 2, B, dtype=q.dtype, device=q.device)
         dq.scatter_(2, which.unsqueeze(2), (-dq_min / B).unsqueeze(2))
-        dx = self.critic.backward_cached(critic_inputs, dq.view(2 * K * L, B, 1), None, critic_low)
-        d_act = dx[..., obs_dim:].unflatten(0, (K, 2 * L)).sum(1)  # [K, B, act]
+        d_act = self._pairs_backward(critic_inputs, dq.view(K * L, 2, B), critic_low, obs_dim)
         # through tanh and the box, plus alpha * d logp: logp's tanh term has d/du = 2 tanh(u)
         du = d_act * self.act_scale * (1 - t * t) + (cfg.alpha / B) * 2 * t
         d_log_std = (du * std * eps - cfg.alpha / B) * (

@@ -28,8 +28,8 @@ FIXED_SHARE = 0.47
 EPISODE_STEP_S = 1.0e-3
 BC_CORE_HOURS = 10 / 60  # BC's public budget (10,000 epochs of 1000 pairs): about 10 min a core
 # An update's time against the independent ensemble's at L = 4 (`bench/ensemble.py`, one run
-# here: 16.0, 9.2 and 24.1 updates/s), applied to the part of a step that grows with L
-ENSEMBLE_FACTOR = {"independent": 1.0, "dropout": 16.0 / 9.2, "shared": 16.0 / 24.1}
+# here, 2026-12-20: 33.6, 28.9 and 60.0 updates/s), applied to the part of a step that grows with L
+ENSEMBLE_FACTOR = {"independent": 1.0, "dropout": 33.6 / 28.9, "shared": 33.6 / 60.0}
 
 
 def steps_per_s(env: str, critics: int = 1, ensemble: str = "independent") -> float:

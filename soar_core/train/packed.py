@@ -215,7 +215,7 @@ class PackedTrainer:
             raise NotPackable(f"{self.cfg.algo} trains no SAC")
         if self.cfg.loop.absorbing:  # its buffer writes live in Trainer.policy_phase only
             raise NotPackable("absorbing states are not packed")
-        if self.cfg.sac.ensemble != "independent":  # no seed axis in their autograd update
+        if self.cfg.sac.ensemble != "independent":  # their passes have no seed axis
             raise NotPackable(f"the {self.cfg.sac.ensemble} ensemble is not packed")
         self.trainers: list[Trainer] = []
         self.streams: list[dict[str, torch.Generator]] = []
