@@ -268,10 +268,12 @@ def bernoulli_positions(n: int, p: float, device: torch.device,
     the gaps between an iid Bernoulli sequence's successes are iid Geometric(p)."""
     k = chunk or int(n * p + 6 * math.sqrt(n * p) + 16)  # almost always enough at once
     pos = torch.empty(k, dtype=torch.float64, device=device).geometric_(p).cumsum_(0) - 1
-    while pos[-1].item() < n:  # more successes than drawn for: go on from the last one
+    for _ in range(n + 1):  # each round moves on by k positions at least (every gap is >= 1)
+        if pos[-1].item() >= n:
+            return pos[pos < n].long()
         more = torch.empty(k, dtype=torch.float64, device=device).geometric_(p).cumsum_(0)
-        pos = torch.cat([pos, pos[-1] + more])
-    return pos[pos < n].long()
+        pos = torch.cat([pos, pos[-1] + more])  # more successes than drawn for: go on
+    raise RuntimeError(f"bernoulli_positions: {n + 1} rounds did not pass position {n}")
 
 
 class SharedTrunkEnsemble(nn.Module):
