@@ -308,28 +308,30 @@ class SharedTrunkEnsemble(nn.Module):
 
     # Hand-written passes for SAC's update (no autograd graph; tests/test_ensembles.py checks
     # them against `pairs` differentiated by autograd).
-    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """`pairs(x)` [L, 2, B], and every trunk layer's input plus the features."""
+    def forward_cached(self, x: torch.Tensor
+                       ) -> tuple[torch.Tensor, tuple[list[torch.Tensor], torch.Tensor]]:
+        """`pairs(x)` [L, 2, B], and every trunk layer's input plus the features, and the heads'
+        input (the features per head [2L, B, h])."""
         inputs, h = [], x
         for lin in self.trunk[::2]:  # Linear, ReLU, ..., Linear: each Linear then a ReLU
             inputs.append(h)
             h = F.linear(h, lin.weight.detach(), lin.bias.detach()).relu_()
         inputs.append(h)  # the features [n, B, h]
-        h = h.expand(self.members, *h.shape[1:]).repeat_interleave(2, dim=0)  # [2L, B, h]
-        q = torch.baddbmm(self.head_bias.detach(), h, self.head_weight.detach())
-        return q.view(self.members, 2, -1), inputs
+        heads_in = h.expand(self.members, *h.shape[1:]).repeat_interleave(2, dim=0)
+        q = torch.baddbmm(self.head_bias.detach(), heads_in, self.head_weight.detach())
+        return q.view(self.members, 2, -1), (inputs, heads_in)
 
-    def backward_cached(self, inputs: list[torch.Tensor], dq: torch.Tensor,
+    def backward_cached(self, cached: tuple[list[torch.Tensor], torch.Tensor], dq: torch.Tensor,
                         grads: list[torch.Tensor] | None) -> torch.Tensor | None:
         """Backpropagate dq = dL/dQ [L, 2, B]: writes the gradients into `grads` (views in
         `parameters()` order: the heads' weight and bias, the module's own, then the trunk's
         weight and bias per layer) or, with grads None, returns dL/dx (shaped like x: [L, B,
         in], or [1, B, in] when one input is every pair's)."""
+        inputs, heads_in = cached
         L, feats = self.members, inputs[-1]
         d = dq.reshape(2 * L, -1, 1)
         if grads is not None:
-            h = feats.expand(L, *feats.shape[1:]).repeat_interleave(2, dim=0)
-            torch.bmm(h.transpose(1, 2), d, out=grads[0])
+            torch.bmm(heads_in.transpose(1, 2), d, out=grads[0])
             torch.sum(d, 1, keepdim=True, out=grads[1])
         d = torch.bmm(d, self.head_weight.detach().transpose(1, 2)).view(L, 2, *feats.shape[1:])
         d = d.sum(1) if feats.shape[0] == L else d.sum((0, 1)).unsqueeze(0)  # per input row
