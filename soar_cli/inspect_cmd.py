@@ -14,6 +14,7 @@ import typer
 from rich.table import Table
 
 from soar_cli.common import DEFAULT_ROOT, at_most, err, one_line_errors, out, parse_list, show_value
+from soar_cli.studies import part_needs_study
 from soar_core.errors import SoarError, UsageError
 
 
@@ -151,8 +152,7 @@ def status(results: Annotated[Path | None, typer.Argument(
     from soar_cli.sweep import print_outcome, status_records
     from soar_core.data.done import run_folders
 
-    if part is not None and study is None:
-        raise UsageError("--part picks parts of a --study file")
+    part_needs_study(study, part)
     if study is not None and results is not None:
         raise UsageError("give a results folder or --study, not both")
     plan: dict[Path, dict] = {}
@@ -187,7 +187,8 @@ def status(results: Annotated[Path | None, typer.Argument(
         if c["failed"]:
             raise typer.Exit(1)
         return
-    c = print_outcome(out, dirs, title, alive=alive)
+    c = print_outcome(out, dirs, title, alive=alive,
+                      planned={d: r["steps"] for d, r in plan.items()})
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
 

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from soar_cli.common import DEFAULT_ROOT, at_most, finite, folder_option, one_line_errors, out, parse_list
+from soar_cli.studies import part_needs_study
 from soar_core.errors import SoarError, UsageError
 
 
@@ -47,8 +48,7 @@ def report(
     at_most(n_boot, "n-boot")
     if smooth is not None and smooth < 0:
         raise UsageError(f"--smooth must be 0 (raw) or a number of evaluations, got {smooth}")
-    if part is not None and study is None:
-        raise UsageError("--part picks parts of a --study file")
+    part_needs_study(study, part)
     if study is not None and inputs:
         raise UsageError("give results folders or --study, not both")
     if study is not None:

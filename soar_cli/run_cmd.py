@@ -39,6 +39,7 @@ from soar_cli.common import (
     show_value,
     slurm_options,
 )
+from soar_cli.studies import part_needs_study
 from soar_core.config import SACConfig
 from soar_core.errors import SoarError, UsageError
 
@@ -176,9 +177,8 @@ def run(
     opts = {k: (list(v) or None) if isinstance(v, (tuple, list)) else v  # as typer passes them
             for k, v in ctx.params.items()}
     del opts["study"], opts["part"]
+    part_needs_study(study, part)
     if study is None:
-        if part is not None:
-            raise UsageError("--part picks parts of a --study file")
         plan = _run(**opts)
         if plan is not None:
             out.print_json(json.dumps(plan))

@@ -67,6 +67,12 @@ def _count(value: Any, limit: int) -> int:
     return n
 
 
+def part_needs_study(study: Path | None, part: str | None) -> None:
+    """`--part` names parts of a `--study` file; alone it means nothing (exit 2)."""
+    if part is not None and study is None:
+        raise UsageError("--part picks parts of a --study file")
+
+
 def load_study(path: Path) -> dict[str, Any]:
     """The study's options as `soar run` parameters (names as in its signature), each checked
     against its option's type: a wrong one is one line naming the key (exit 2). A study with

@@ -168,13 +168,15 @@ def _speed(curve: Any, total: int | None) -> str:
 
 
 def outcome_table(run_dirs: list[Path], title: str = "runs",
-                  states: dict[Path, str] | None = None) -> Table:
-    """One row per run: state, progress and latest return, read from its files."""
+                  states: dict[Path, str] | None = None,
+                  planned: dict[Path, int] | None = None) -> Table:
+    """One row per run: state, progress and latest return, read from its files. `planned` gives
+    the steps of runs a study plans but that have no folder (so no config) yet."""
     states = states if states is not None else states_of(run_dirs)
     rows = []
     for d in run_dirs:
         curve = read_curve(d)
-        total = _total_steps(d)
+        total = _total_steps(d) or (planned or {}).get(d)
         step = ret = ""
         if curve is not None and len(curve):
             step, ret = str(int(curve["step"].iloc[-1])), f"{curve['det_return'].iloc[-1]:.1f}"
@@ -221,7 +223,8 @@ def status_records(run_dirs: list[Path], alive: set[str] | None = None) -> list[
 
 
 def print_outcome(console: Console, run_dirs: list[Path], title: str,
-                  alive: set[str] | None = None) -> dict[str, int]:
+                  alive: set[str] | None = None,
+                  planned: dict[Path, int] | None = None) -> dict[str, int]:
     """The outcome table (big sweeps: only runs not done), the summary line; returns counts."""
     states = states_of(run_dirs, alive)
     shown = run_dirs
@@ -229,7 +232,7 @@ def print_outcome(console: Console, run_dirs: list[Path], title: str,
         shown = [d for d in run_dirs if states[d] != "done"]
         title += f" ({len(run_dirs) - len(shown)} done runs not listed)"
     if shown:
-        console.print(outcome_table(shown, title, states))
+        console.print(outcome_table(shown, title, states, planned))
     for d in run_dirs:  # unwrapped, so that each log path can be copied whole
         if states[d] == "failed":
             st = read_status(d)

@@ -159,6 +159,7 @@ def test_status_study_lists_every_planned_run_started_or_not(tmp_path) -> None:
     res = CliRunner().invoke(app, ["status", "--study", str(f), "--part", "remedy"])
     assert res.exit_code == 0, res.output
     assert res.output.count("not started") == 1 and "pending 1" in res.output
+    assert "0/2000" in res.output  # the plan's steps, though the run has no config yet
     for args, want in ((["--part", "remedy"], "--part picks parts of a --study file"),
                        ([str(tmp_path), "--study", str(f)], "not both")):
         res = CliRunner().invoke(app, ["status", *args])
