@@ -176,19 +176,14 @@ def status(results: Annotated[Path | None, typer.Argument(
         title, source = str(results), {"results": str(results)}
     alive = slurm_jobs_alive(dirs)
     if as_json:
-        records = status_records(dirs, alive)
-        for r in records:  # a planned run with no folder yet: what it will be, from the plan
-            for k in ("env", "algo", "seed", "steps"):
-                if r[k] is None and Path(r["path"]) in plan:
-                    r[k] = plan[Path(r["path"])][k]
+        records = status_records(dirs, alive, plan)
         c = {k: sum(r["counted_as"] == k for r in records)
              for k in ("done", "running", "failed", "pending")}
         print(json.dumps({**source, "counts": c, "runs": records}, indent=1))
         if c["failed"]:
             raise typer.Exit(1)
         return
-    c = print_outcome(out, dirs, title, alive=alive,
-                      planned={d: r["steps"] for d, r in plan.items()})
+    c = print_outcome(out, dirs, title, alive=alive, planned=plan)
     if c["failed"]:
         raise SoarError(f"{c['failed']} of {len(dirs)} run(s) failed (reasons and logs above)")
 

@@ -169,14 +169,14 @@ def _speed(curve: Any, total: int | None) -> str:
 
 def outcome_table(run_dirs: list[Path], title: str = "runs",
                   states: dict[Path, str] | None = None,
-                  planned: dict[Path, int] | None = None) -> Table:
-    """One row per run: state, progress and latest return, read from its files. `planned` gives
-    the steps of runs a study plans but that have no folder (so no config) yet."""
+                  planned: dict[Path, dict] | None = None) -> Table:
+    """One row per run: state, progress and latest return, read from its files. `planned`: a
+    study's plan (`--dry-run --json` records by run folder), for runs with no folder yet."""
     states = states if states is not None else states_of(run_dirs)
     rows = []
     for d in run_dirs:
         curve = read_curve(d)
-        total = _total_steps(d) or (planned or {}).get(d)
+        total = _total_steps(d) or (planned or {}).get(d, {}).get("steps")
         step = ret = ""
         if curve is not None and len(curve):
             step, ret = str(int(curve["step"].iloc[-1])), f"{curve['det_return'].iloc[-1]:.1f}"
@@ -196,15 +196,17 @@ def outcome_table(run_dirs: list[Path], title: str = "runs",
     return t
 
 
-def status_records(run_dirs: list[Path], alive: set[str] | None = None) -> list[dict[str, Any]]:
-    """`soar status --json`: what the outcome table shows, as data."""
+def status_records(run_dirs: list[Path], alive: set[str] | None = None,
+                   planned: dict[Path, dict] | None = None) -> list[dict[str, Any]]:
+    """`soar status --json`: what the outcome table shows, as data (a planned run with no folder
+    yet: env, algo, seed and steps from `planned`, as in `outcome_table`)."""
     states = states_of(run_dirs, alive)
     out = []
     for d in run_dirs:
         curve, st = read_curve(d), read_status(d)
         last = curve.iloc[-1] if curve is not None and len(curve) else None
-        state, total = states[d], _total_steps(d)
-        cfg = read_json_object(d / "config.json") or {}
+        cfg = read_json_object(d / "config.json") or (planned or {}).get(d, {})
+        state, total = states[d], _total_steps(d) or cfg.get("steps")
         step = None if last is None else int(last["step"])
         rate = None if last is None or float(last.get("wall_time_s", 0)) <= 0 else \
             step / float(last["wall_time_s"])
@@ -224,7 +226,7 @@ def status_records(run_dirs: list[Path], alive: set[str] | None = None) -> list[
 
 def print_outcome(console: Console, run_dirs: list[Path], title: str,
                   alive: set[str] | None = None,
-                  planned: dict[Path, int] | None = None) -> dict[str, int]:
+                  planned: dict[Path, dict] | None = None) -> dict[str, int]:
     """The outcome table (big sweeps: only runs not done), the summary line; returns counts."""
     states = states_of(run_dirs, alive)
     shown = run_dirs
