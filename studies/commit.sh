@@ -19,7 +19,7 @@ for d in "$R"/*__s*__*/; do
   done
   if [ -f "${d}checkpoint.pt" ]; then git add -f "${d}checkpoint.pt"; fi
 done
-git ls-files "$R" | grep 'checkpoint.pt$' | while read -r f; do [ -f "$f" ] || git rm -q --cached "$f"; done
+git ls-files "$R" | { grep 'checkpoint.pt$' || true; } | while read -r f; do [ -f "$f" ] || git rm -q --cached "$f"; done
 git add "${files[@]}"
 paths=("$R")
 summary="$started runs started"
