@@ -125,12 +125,13 @@ def summary_line(run_dirs: list[Path], states: dict[Path, str]) -> str:
     return text + (f" ({stale} interrupted: the same `soar run` resumes them)" if stale else "")
 
 
-def _total_steps(d: Path) -> int | None:
+def _total_steps(d: Path, planned: dict[Path, dict] | None = None) -> int | None:
+    """The run's step budget: its config's, else (no folder yet) the study plan's."""
     try:
         saved = json.loads((d / CONFIG).read_text())
         return int(saved.get("config", saved)["steps"])  # a run's config, or a training's sidecar
     except (OSError, ValueError, KeyError, TypeError):
-        return None
+        return (planned or {}).get(d, {}).get("steps")
 
 
 def _note(d: Path, state: str, st: dict) -> str:
@@ -176,7 +177,7 @@ def outcome_table(run_dirs: list[Path], title: str = "runs",
     rows = []
     for d in run_dirs:
         curve = read_curve(d)
-        total = _total_steps(d) or (planned or {}).get(d, {}).get("steps")
+        total = _total_steps(d, planned)
         step = ret = ""
         if curve is not None and len(curve):
             step, ret = str(int(curve["step"].iloc[-1])), f"{curve['det_return'].iloc[-1]:.1f}"
@@ -206,7 +207,7 @@ def status_records(run_dirs: list[Path], alive: set[str] | None = None,
         curve, st = read_curve(d), read_status(d)
         last = curve.iloc[-1] if curve is not None and len(curve) else None
         cfg = read_json_object(d / "config.json") or (planned or {}).get(d, {})
-        state, total = states[d], _total_steps(d) or cfg.get("steps")
+        state, total = states[d], _total_steps(d, planned)
         step = None if last is None else int(last["step"])
         rate = None if last is None or float(last.get("wall_time_s", 0)) <= 0 else \
             step / float(last["wall_time_s"])
